@@ -1,0 +1,102 @@
+import pytest
+
+from thermalsynth_torch import ConfigError, load_config
+from thermalsynth_torch.config import config_from_dict, parse_override
+
+from conftest import REPO
+
+
+def test_default_yaml_equals_builtin_defaults():
+    assert load_config(REPO / "configs" / "default.yaml") == load_config()
+
+
+def test_override_sets_nested_value_and_parses_yaml_types():
+    cfg = load_config(None, ["postprocess.jpeg_quality=20", "shader.material_emissivity=0.9",
+                             "postprocess.use_roi=false"])
+    assert cfg.postprocess.jpeg_quality == 20
+    assert cfg.shader.material_emissivity == 0.9
+    assert cfg.postprocess.use_roi is False
+    assert parse_override("a.b.c=[1, 2]") == {"a": {"b": {"c": [1, 2]}}}
+
+
+def test_int_is_accepted_for_float_but_not_bool():
+    assert load_config(None, ["shader.temperature_k=300"]).shader.temperature_k == 300.0
+    with pytest.raises(ConfigError, match="shader.temperature_k"):
+        load_config(None, ["shader.temperature_k=true"])
+
+
+@pytest.mark.parametrize(
+    "override, key, fragment",
+    [
+        ("postprocess.jpeg_quality=0", "postprocess.jpeg_quality", "allowed: >= 1 and <= 100"),
+        ("postprocess.jpeg_quality=101", "postprocess.jpeg_quality", "<= 100"),
+        ("postprocess.jpeg_quality=5.5", "postprocess.jpeg_quality", "integer"),
+        ("shader.temperature_k=0", "shader.temperature_k", "> 0.0"),
+        ("shader.temperature_k=-3", "shader.temperature_k", "> 0.0"),
+        ("shader.material_emissivity=1.2", "shader.material_emissivity", "<= 1.0"),
+        ("shader.material_emissivity=-0.1", "shader.material_emissivity", ">= 0.0"),
+        ("postprocess.blur_sigma=-1", "postprocess.blur_sigma", ">= 0.0"),
+        ("postprocess.blur_kernel=4", "postprocess.blur_kernel", "odd"),
+        ("postprocess.jpeg_backend=pillow", "postprocess.jpeg_backend", "'opencv', 'kornia'"),
+        ("postprocess.noise_amount=2", "postprocess.noise_amount", "<= 1.0"),
+        ("shader.temperature_k=.nan", "shader.temperature_k", "finite"),
+        ("shader.gain=abc", "shader.gain", "expected a number"),
+        ("shader.blend_factor_on=both", "shader.blend_factor_on", "'color', 'material'"),
+    ],
+)
+def test_bad_values_name_key_value_and_what_is_allowed(override, key, fragment):
+    with pytest.raises(ConfigError) as e:
+        load_config(None, [override])
+    msg = str(e.value)
+    assert msg.startswith(key) and fragment in msg
+    value = override.split("=", 1)[1]
+    if value not in (".nan",):
+        assert value.lstrip(".") in msg or repr(value) in msg
+
+
+def test_unknown_keys_are_rejected_with_the_allowed_ones():
+    with pytest.raises(ConfigError, match=r"shader\.temprature_k: unknown key in shader; allowed keys: .*temperature_k"):
+        load_config(None, ["shader.temprature_k=300"])
+    with pytest.raises(ConfigError, match="renderer: unknown key in top level"):
+        config_from_dict({"renderer": {}})
+
+
+def test_semantic_checks():
+    with pytest.raises(ConfigError, match="shader.material: 'wood'"):
+        load_config(None, ["shader.material=wood"])
+    # An explicit emissivity makes the material name irrelevant.
+    assert load_config(None, ["shader.material=wood", "shader.material_emissivity=0.8"]).shader.material == "wood"
+    with pytest.raises(ConfigError, match="postprocess.noise_low"):
+        load_config(None, ["postprocess.noise_low=200", "postprocess.noise_high=100"])
+    with pytest.raises(ConfigError, match="background.path: required"):
+        load_config(None, ["background.source=folder"])
+    with pytest.raises(ConfigError, match="warp.polygon: .*collinear"):
+        load_config(None, ["warp.polygon=[[0,0],[10,10],[20,20],[0,30]]"])
+    with pytest.raises(ConfigError, match=r"warp.polygon\[2\]: expected \[x, y\]"):
+        load_config(None, ["warp.polygon=[[0,0],[10,0],[10],[0,10]]"])
+    with pytest.raises(ConfigError, match="warp.polygon: expected a list of 4 points"):
+        load_config(None, ["warp.polygon=[[0,0],[10,0],[10,10]]"])
+
+
+def test_file_errors(tmp_path):
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(tmp_path / "nope.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("shader: [1, 2\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_config(bad)
+    lst = tmp_path / "list.yaml"
+    lst.write_text("- 1\n- 2\n")
+    with pytest.raises(ConfigError, match="top level must be a mapping"):
+        load_config(lst)
+    with pytest.raises(ConfigError, match="expected section.key=value"):
+        load_config(None, ["shader.gain"])
+
+
+def test_partial_file_keeps_other_defaults(tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_text("postprocess:\n  jpeg_quality: 50\n")
+    cfg = load_config(p, ["seed=7"])
+    assert cfg.postprocess.jpeg_quality == 50 and cfg.seed == 7
+    assert cfg.postprocess.blur_kernel == 3 and cfg.shader.gain == 0.05
+    assert cfg.to_dict()["warp"]["polygon"][1] == [55.2, 106.0]

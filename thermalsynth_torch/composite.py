@@ -1,0 +1,14 @@
+"""Screen compositing of the foreground onto the background (paper Eq. 5)."""
+from __future__ import annotations
+
+from torch import Tensor
+
+
+def screen_composite(fg: Tensor, bg: Tensor, white: float = 255.0) -> Tensor:
+    """Eq. 5, ``C = 255 - (255 - F)(255 - B) / 255``, element-wise.
+
+    ``fg`` and ``bg`` are broadcastable tensors in [0, ``white``] (8-bit levels
+    by default). ``F = 0`` gives ``B`` exactly for integer-valued ``B``;
+    ``F = white`` gives ``white``. The mode never darkens: ``C >= max(F, B)``.
+    """
+    return white - (white - fg) * (white - bg) / white

@@ -1,0 +1,330 @@
+"""One typed configuration tree, loaded from YAML and validated when loaded.
+
+Every section is a frozen dataclass whose fields carry their constraints in
+``metadata`` (``ge``/``gt``/``le``/``lt`` bounds, ``choices``, list lengths).
+:func:`load_config` merges, in order, the built-in defaults, an optional YAML
+file and ``section.key=value`` overrides, and rejects an unknown key, a wrong
+type or an out-of-range value with a :class:`ConfigError` that names the key,
+the value and what is allowed.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import yaml
+
+
+class ConfigError(ValueError):
+    """A configuration value that cannot work; the message names key and value."""
+
+
+def _f(default: Any = dataclasses.MISSING, *, factory: Any = None, **meta: Any) -> Any:
+    """A dataclass field with validation metadata (``doc``, bounds, ``choices``)."""
+    if factory is not None:
+        return dataclasses.field(default_factory=factory, metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+# --------------------------------------------------------------------------- sections
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraConfig:
+    """Pinhole thermal camera of the scene (paper Table 1)."""
+
+    width: int = _f(384, gt=0, doc="image width, pixels")
+    height: int = _f(288, gt=0, doc="image height, pixels")
+    hfov_deg: float = _f(21.7, gt=0.0, lt=180.0, doc="horizontal field of view, degrees")
+
+
+@dataclasses.dataclass(frozen=True)
+class ShaderConfig:
+    """Stefan-Boltzmann thermal shader (paper Eq. 1-4).
+
+    ``material`` names a Table 1 emissivity; ``material_emissivity`` overrides it
+    when set. ``blend_factor`` weighs the side named by ``blend_factor_on``:
+    with ``color`` (default) eps = f * eps_c + (1 - f) * eps_m.
+    """
+
+    temperature_k: float = _f(300.5, gt=0.0, le=10000.0, doc="body temperature, kelvin")
+    material: str = _f("human_skin", doc="named material of Table 1 (see shader.MATERIAL_EMISSIVITY)")
+    material_emissivity: typing.Optional[float] = _f(None, ge=0.0, le=1.0, doc="overrides `material`")
+    blend_factor: float = _f(0.31, ge=0.0, le=1.0, doc="emissivity blend factor")
+    blend_factor_on: str = _f("color", choices=("color", "material"), doc="which emissivity gets the factor")
+    gain: float = _f(0.05, ge=0.0, le=100.0, doc="G of Eq. 4, 8-bit levels per W m^-2")
+    level: float = _f(20.0, ge=-255.0, le=255.0, doc="L of Eq. 4, 8-bit levels")
+
+
+@dataclasses.dataclass(frozen=True)
+class PostprocessConfig:
+    """Foreground degradation of paper section 3.4 (blur, noise, JPEG)."""
+
+    blur_kernel: int = _f(3, ge=1, le=31, odd=True, doc="Gaussian kernel size, pixels (odd)")
+    blur_sigma: float = _f(0.8493218, ge=0.0, le=10.0, doc="Gaussian sigma, pixels; 0.849 gives [1,2,1]/4")
+    noise_amount: float = _f(0.1, ge=0.0, le=1.0, doc="lerp weight of uniform noise on the person")
+    noise_low: float = _f(0.0, ge=0.0, le=255.0, doc="lower end of the uniform noise, 8-bit levels")
+    noise_high: float = _f(255.0, ge=0.0, le=255.0, doc="upper end of the uniform noise, 8-bit levels")
+    jpeg_quality: int = _f(5, ge=1, le=100, doc="JPEG quality 1-100")
+    jpeg_backend: str = _f("opencv", choices=("opencv", "kornia"), doc="libjpeg (exact) or kornia (differentiable)")
+    roi_margin: int = _f(8, ge=1, le=256, doc="margin around the person box, pixels, before grid alignment")
+    use_roi: bool = _f(True, doc="post-process only the person's region of interest")
+
+
+@dataclasses.dataclass(frozen=True)
+class BackgroundConfig:
+    """Where background clips come from (paper section 3.1)."""
+
+    source: str = _f("procedural", choices=("procedural", "folder", "ltd"), doc="background source kind")
+    path: typing.Optional[str] = _f(None, doc="folder of frames (folder) or extracted cache (ltd)")
+    n_clips: int = _f(256, gt=0, doc="number of procedural clips")
+    seed: int = _f(0, ge=0, doc="seed of the procedural backgrounds")
+
+
+@dataclasses.dataclass(frozen=True)
+class WarpConfig:
+    """Perspective warp of the water polygon (paper section 4.3).
+
+    ``polygon`` lists the corners (x, y) in image pixels, clockwise from the
+    top-left: top-left, top-right, bottom-right, bottom-left. The output is
+    ``height`` x ``width`` pixels (185 x 115 for the LTD view: the water
+    trapezoid is taller than wide).
+    """
+
+    polygon: tuple = _f(
+        ((0.0, 106.0), (55.2, 106.0), (127.5, 287.0), (0.0, 287.0)),
+        length=4,
+        item_length=2,
+        doc="water polygon corners (x, y), pixels",
+    )
+    height: int = _f(185, gt=1, doc="output height, pixels")
+    width: int = _f(115, gt=1, doc="output width, pixels")
+    backend: str = _f("kornia", choices=("kornia", "opencv"), doc="warp implementation")
+
+
+@dataclasses.dataclass(frozen=True)
+class ClipConfig:
+    """The samples: how many consecutive frames are stacked as channels."""
+
+    n_frames: int = _f(3, ge=1, le=64, doc="frames per sample (channels)")
+
+
+@dataclasses.dataclass(frozen=True)
+class DemoConfig:
+    """The background and compositing demo (``python -m thermalsynth_torch.demo``)."""
+
+    n_samples: int = _f(8, ge=1, le=256, doc="samples on the contact sheet")
+    out: str = _f("demo_out", doc="output folder")
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Root of the configuration tree."""
+
+    seed: int = _f(0, ge=0, doc="master seed")
+    camera: CameraConfig = _f(factory=CameraConfig)
+    shader: ShaderConfig = _f(factory=ShaderConfig)
+    postprocess: PostprocessConfig = _f(factory=PostprocessConfig)
+    background: BackgroundConfig = _f(factory=BackgroundConfig)
+    warp: WarpConfig = _f(factory=WarpConfig)
+    clip: ClipConfig = _f(factory=ClipConfig)
+    demo: DemoConfig = _f(factory=DemoConfig)
+
+    def to_dict(self) -> dict:
+        """Plain nested dict (lists for tuples), suitable for YAML/JSON."""
+        return _to_plain(self)
+
+
+# --------------------------------------------------------------------------- building
+
+
+def _to_plain(obj: Any) -> Any:
+    if dataclasses.is_dataclass(obj):
+        return {f.name: _to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, (tuple, list)):
+        return [_to_plain(v) for v in obj]
+    return obj
+
+
+def _type_name(tp: Any) -> str:
+    return getattr(tp, "__name__", str(tp))
+
+
+def _check_scalar(key: str, value: Any, tp: Any) -> Any:
+    """Coerce/verify ``value`` to scalar type ``tp``; int is accepted for float."""
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: expected true or false, got {value!r}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key}: expected an integer, got {value!r} ({type(value).__name__})")
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key}: expected a number, got {value!r} ({type(value).__name__})")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{key}: expected a finite number, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r} ({type(value).__name__})")
+        return value
+    raise ConfigError(f"{key}: unsupported field type {_type_name(tp)}")  # pragma: no cover
+
+
+def _check_bounds(key: str, value: Any, meta: Mapping[str, Any]) -> None:
+    checks = (
+        ("ge", lambda v, b: v >= b, ">="),
+        ("gt", lambda v, b: v > b, ">"),
+        ("le", lambda v, b: v <= b, "<="),
+        ("lt", lambda v, b: v < b, "<"),
+    )
+    allowed = " and ".join(f"{sym} {meta[k]}" for k, _, sym in checks if k in meta)
+    for k, ok, _ in checks:
+        if k in meta and not ok(value, meta[k]):
+            raise ConfigError(f"{key}: {value!r} is out of range; allowed: {allowed}")
+    if meta.get("odd") and value % 2 != 1:
+        raise ConfigError(f"{key}: {value!r} must be odd")
+    if "choices" in meta and value not in meta["choices"]:
+        raise ConfigError(f"{key}: {value!r} is not one of {', '.join(map(repr, meta['choices']))}")
+
+
+def _check_field(key: str, value: Any, tp: Any, meta: Mapping[str, Any]) -> Any:
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if value is None:
+            return None
+        tp = args[0]
+    if tp is tuple:
+        return _check_points(key, value, meta)
+    value = _check_scalar(key, value, tp)
+    _check_bounds(key, value, meta)
+    return value
+
+
+def _check_points(key: str, value: Any, meta: Mapping[str, Any]) -> tuple:
+    """A fixed-length list of fixed-length lists of finite numbers."""
+    n, m = meta.get("length"), meta.get("item_length")
+    if not isinstance(value, (list, tuple)) or (n is not None and len(value) != n):
+        raise ConfigError(f"{key}: expected a list of {n} points [x, y], got {value!r}")
+    out = []
+    for i, item in enumerate(value):
+        if not isinstance(item, (list, tuple)) or (m is not None and len(item) != m):
+            raise ConfigError(f"{key}[{i}]: expected [x, y], got {item!r}")
+        out.append(tuple(_check_scalar(f"{key}[{i}]", v, float) for v in item))
+    return tuple(out)
+
+
+def _build(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{prefix or 'config'}: expected a mapping, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        where = prefix or "top level"
+        raise ConfigError(
+            f"{'.'.join(filter(None, [prefix, str(unknown[0])]))}: unknown key in {where}; "
+            f"allowed keys: {', '.join(sorted(fields))}"
+        )
+    kwargs = {}
+    for name, f in fields.items():
+        key = f"{prefix}.{name}" if prefix else name
+        tp = hints[name]
+        if dataclasses.is_dataclass(tp):
+            kwargs[name] = _build(tp, data.get(name, {}) or {}, key)
+        elif name in data:
+            kwargs[name] = _check_field(key, data[name], tp, f.metadata)
+    return cls(**kwargs)
+
+
+def _deep_merge(base: dict, update: Mapping[str, Any]) -> dict:
+    out = dict(base)
+    for k, v in update.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
+            out[k] = _deep_merge(dict(out[k]), v)
+        else:
+            out[k] = v
+    return out
+
+
+def parse_override(text: str) -> dict:
+    """``"section.key=value"`` -> nested dict; ``value`` is parsed as YAML."""
+    if "=" not in text:
+        raise ConfigError(f"override {text!r}: expected section.key=value")
+    path, raw = text.split("=", 1)
+    parts = path.strip().split(".")
+    if not all(parts):
+        raise ConfigError(f"override {text!r}: empty key component")
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError as e:
+        raise ConfigError(f"override {text!r}: value is not valid YAML ({e})") from None
+    node: dict = {}
+    cur = node
+    for p in parts[:-1]:
+        cur[p] = {}
+        cur = cur[p]
+    cur[parts[-1]] = value
+    return node
+
+
+def _validate_semantics(cfg: Config) -> None:
+    """Checks that span several fields."""
+    pp = cfg.postprocess
+    if pp.noise_low > pp.noise_high:
+        raise ConfigError(
+            f"postprocess.noise_low: {pp.noise_low} is above postprocess.noise_high {pp.noise_high}"
+        )
+    from .shader import MATERIAL_EMISSIVITY  # local: shader imports torch
+
+    if cfg.shader.material_emissivity is None and cfg.shader.material not in MATERIAL_EMISSIVITY:
+        raise ConfigError(
+            f"shader.material: {cfg.shader.material!r} is not a known material; "
+            f"known: {', '.join(sorted(MATERIAL_EMISSIVITY))} (or set shader.material_emissivity)"
+        )
+    if cfg.background.source in ("folder", "ltd") and not cfg.background.path:
+        raise ConfigError(f"background.path: required when background.source is {cfg.background.source!r}")
+    from .warp import validate_polygon  # local: warp imports torch
+
+    try:
+        validate_polygon(cfg.warp.polygon, (cfg.camera.height, cfg.camera.width))
+    except ValueError as e:
+        raise ConfigError(f"warp.polygon: {e}") from None
+
+
+def config_from_dict(data: Mapping[str, Any] | None) -> Config:
+    """Build and validate a :class:`Config` from a (partial) nested mapping."""
+    cfg = _build(Config, data or {}, "")
+    _validate_semantics(cfg)
+    return cfg
+
+
+def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -> Config:
+    """Load ``path`` (YAML; missing keys take their defaults), apply overrides.
+
+    Raises:
+        ConfigError: unreadable file, unknown key, wrong type or out-of-range value.
+    """
+    data: dict = {}
+    if path is not None:
+        p = Path(path)
+        if not p.is_file():
+            raise ConfigError(f"config file {str(p)!r} does not exist")
+        try:
+            loaded = yaml.safe_load(p.read_text())
+        except yaml.YAMLError as e:
+            raise ConfigError(f"config file {str(p)!r} is not valid YAML: {e}") from None
+        if loaded is not None and not isinstance(loaded, Mapping):
+            raise ConfigError(f"config file {str(p)!r}: top level must be a mapping, got {type(loaded).__name__}")
+        data = dict(loaded or {})
+    for ov in overrides:
+        data = _deep_merge(data, parse_override(ov))
+    return config_from_dict(data)

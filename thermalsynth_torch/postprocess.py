@@ -1,0 +1,190 @@
+"""Foreground post-processing and compositing (paper section 3.4).
+
+Applied to the synthetic foreground only (a shaded person on black, in 8-bit
+levels), in the paper's order:
+
+1. :func:`gaussian_blur` -- 3x3 Gaussian (kornia); the default sigma 0.8493
+   makes the kernel exactly the binomial [1, 2, 1] / 4.
+2. :func:`noise_lerp` -- ``F + a * m * (U - F)`` with ``U`` uniform in
+   [low, high] levels and ``m`` the person mask: noise on the person only.
+   ``U`` is a counter-based hash of (seed, frame, y, x), so a crop draws the
+   very numbers the full frame would, and a sample's noise depends on its seed
+   alone, whatever the worker.
+3. :func:`~thermalsynth_torch.jpeg.jpeg_foreground` -- JPEG at quality 5,
+   blocks without person reset to 0.
+4. :func:`~thermalsynth_torch.composite.screen_composite` -- Eq. 5.
+
+:func:`degrade_and_composite` runs the chain on the person's ROI only (box
+plus margin aligned to the 16x16 grid) with results equal to the full frame
+inside it; outside it the output is the background, bit for bit.
+All tensors are ``(B, T, H, W)`` (any leading dims work), float, CPU or CUDA.
+"""
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from .composite import screen_composite
+from .jpeg import jpeg_foreground
+from .roi import Box, roi_box
+
+_MASK32 = 0xFFFFFFFF
+
+
+def gaussian_blur(x: Tensor, kernel_size: int = 3, sigma: float = 0.8493218) -> Tensor:
+    """Gaussian blur of each ``(H, W)`` image of ``x`` ``(..., H, W)``.
+
+    Borders are reflected. ``sigma == 0`` or ``kernel_size == 1`` returns ``x``.
+    """
+    from kornia.filters import gaussian_blur2d
+
+    if kernel_size < 1 or kernel_size % 2 == 0:
+        raise ValueError(f"blur kernel_size must be a positive odd integer, got {kernel_size}")
+    if sigma < 0:
+        raise ValueError(f"blur sigma must be >= 0, got {sigma}")
+    if sigma == 0 or kernel_size == 1:
+        return x
+    h, w = x.shape[-2:]
+    flat = x.reshape(-1, 1, h, w)
+    # reflect padding needs at least pad+1 pixels; tiny crops fall back to replicate.
+    border = "reflect" if min(h, w) > kernel_size // 2 else "replicate"
+    out = gaussian_blur2d(flat, (kernel_size, kernel_size), (sigma, sigma), border_type=border)
+    return out.reshape(x.shape)
+
+
+def _mix32(x: Tensor) -> Tensor:
+    """A 32-bit integer finaliser (lowbias32) on int64 tensors holding uint32."""
+    x = x ^ (x >> 16)
+    x = (x * 0x7FEB352D) & _MASK32
+    x = x ^ (x >> 15)
+    x = (x * 0x846CA68B) & _MASK32
+    return x ^ (x >> 16)
+
+
+def hash_uniform(seed: Tensor | int, frame: Tensor, y: Tensor, x: Tensor) -> Tensor:
+    """Uniform numbers in [0, 1) as a pure function of integer (seed, frame, y, x).
+
+    All arguments broadcast; the result is float32 on their device. Counter-based,
+    so any crop of the frame reproduces the full-frame values.
+    """
+    seed = torch.as_tensor(seed, dtype=torch.int64, device=frame.device) & _MASK32
+    h = _mix32(seed ^ 0x9E3779B9)
+    h = _mix32(h ^ (frame.to(torch.int64) & _MASK32))
+    h = _mix32(h ^ (y.to(torch.int64) & _MASK32))
+    h = _mix32(h ^ (x.to(torch.int64) & _MASK32))
+    return (h >> 8).to(torch.float32) * (1.0 / (1 << 24))
+
+
+def noise_lerp(fg: Tensor, mask: Tensor, amount: float, seed: Tensor | int = 0, low: float = 0.0,
+               high: float = 255.0, origin: tuple[int, int] = (0, 0)) -> Tensor:
+    """Lerp the foreground towards uniform noise on the person only.
+
+    Args:
+        fg: ``(B, T, H, W)`` foreground, 8-bit levels.
+        mask: broadcastable to ``fg``, person coverage in [0, 1].
+        amount: lerp weight in [0, 1]; 0 returns ``fg``.
+        seed: int, or int64 tensor ``(B,)`` (one seed per sample).
+        low, high: range of the uniform noise, 8-bit levels.
+        origin: frame coordinates (y, x) of ``fg[..., 0, 0]`` when ``fg`` is a crop.
+    """
+    if not 0.0 <= amount <= 1.0:
+        raise ValueError(f"noise amount must be in [0, 1], got {amount}")
+    if low > high:
+        raise ValueError(f"noise low {low} is above high {high}")
+    if amount == 0.0:
+        return fg
+    if fg.ndim != 4:
+        raise ValueError(f"noise_lerp expects (B, T, H, W), got shape {tuple(fg.shape)}")
+    b, t, h, w = fg.shape
+    dev = fg.device
+    seeds = torch.as_tensor(seed, dtype=torch.int64, device=dev).reshape(-1, 1, 1, 1)
+    if seeds.shape[0] not in (1, b):
+        raise ValueError(f"noise seed must be a scalar or have one value per sample ({b}), got {seeds.shape[0]}")
+    fr = torch.arange(t, device=dev).view(1, t, 1, 1)
+    yy = torch.arange(origin[0], origin[0] + h, device=dev).view(1, 1, h, 1)
+    xx = torch.arange(origin[1], origin[1] + w, device=dev).view(1, 1, 1, w)
+    u = hash_uniform(seeds, fr, yy, xx).to(fg.dtype)
+    noise = low + (high - low) * u
+    return fg + (amount * mask.to(fg.dtype)) * (noise - fg)
+
+
+def degrade_foreground(fg: Tensor, mask: Tensor, seed: Tensor | int = 0, blur_kernel: int = 3,
+                       blur_sigma: float = 0.8493218, noise_amount: float = 0.1, noise_low: float = 0.0,
+                       noise_high: float = 255.0, jpeg_quality: int = 5, jpeg_backend: str = "opencv",
+                       origin: tuple[int, int] = (0, 0)) -> Tensor:
+    """Blur, noise and JPEG (steps 1-3) on a full frame or an aligned crop.
+
+    ``fg`` and ``mask`` are ``(B, T, H, W)``; a crop's blur halo must already be
+    included by the caller (see :func:`degrade_and_composite`).
+    """
+    x = gaussian_blur(fg, blur_kernel, blur_sigma)
+    x = noise_lerp(x, mask, noise_amount, seed, noise_low, noise_high, origin)
+    # The support is the blurred foreground: the blur spreads the person one
+    # pixel past its mask, and those pixels must reach the codec.
+    support = (x > 0) | (mask > 0)
+    return jpeg_foreground(x, support, jpeg_quality, jpeg_backend, origin)
+
+
+def degrade_and_composite(fg: Tensor, mask: Tensor, bg: Tensor, seed: Tensor | int = 0,
+                          use_roi: bool = True, roi_margin: int = 8, **params) -> Tensor:
+    """Post-process the foreground and screen-composite it onto ``bg``.
+
+    Args:
+        fg: ``(B, T, H, W)`` shaded foreground, 8-bit levels, 0 off the person.
+        mask: ``(B, T, H, W)`` person coverage in [0, 1].
+        bg: ``(B, T, H, W)`` background, 8-bit levels.
+        seed: noise seed(s), see :func:`noise_lerp`.
+        use_roi: process only the ROI (union box over the batch); equal to the
+            full-frame result, and exactly ``bg`` outside the ROI.
+        roi_margin: pixels added around the person before grid alignment.
+        **params: :func:`degrade_foreground` settings.
+
+    Returns:
+        ``(B, T, H, W)`` composite, 8-bit levels (float).
+    """
+    if fg.shape != mask.shape or fg.shape != bg.shape:
+        raise ValueError(
+            f"fg, mask and bg must have one shape, got {tuple(fg.shape)}, {tuple(mask.shape)}, {tuple(bg.shape)}"
+        )
+    frame = (fg.shape[-2], fg.shape[-1])
+    if not use_roi:
+        return screen_composite(degrade_foreground(fg, mask, seed, **params), bg)
+    box = roi_box(mask, roi_margin)
+    if box is None:
+        # Nothing of the person is in view: no blur, noise or JPEG to do.
+        return bg.clone()
+    halo = params.get("blur_kernel", 3) // 2
+    outer = box.grow(halo, frame)
+    inner = Box(box.y0 - outer.y0, box.y1 - outer.y0, box.x0 - outer.x0, box.x1 - outer.x0)
+    blurred = gaussian_blur(outer.crop(fg), params.get("blur_kernel", 3), params.get("blur_sigma", 0.8493218))
+    fg_box = inner.crop(blurred)
+    rest = {k: v for k, v in params.items() if k not in ("blur_kernel", "blur_sigma")}
+    x = degrade_foreground(fg_box, box.crop(mask), seed, blur_kernel=1, blur_sigma=0.0,
+                           origin=(box.y0, box.x0), **rest)
+    out = bg.clone()
+    r, c = box.slices()
+    out[..., r, c] = screen_composite(x, box.crop(bg))
+    return out
+
+
+class ForegroundPipeline(nn.Module):
+    """Module form of :func:`degrade_and_composite` holding the config settings."""
+
+    def __init__(self, blur_kernel: int = 3, blur_sigma: float = 0.8493218, noise_amount: float = 0.1,
+                 noise_low: float = 0.0, noise_high: float = 255.0, jpeg_quality: int = 5,
+                 jpeg_backend: str = "opencv", roi_margin: int = 8, use_roi: bool = True) -> None:
+        super().__init__()
+        self.params = dict(blur_kernel=blur_kernel, blur_sigma=blur_sigma, noise_amount=noise_amount,
+                           noise_low=noise_low, noise_high=noise_high, jpeg_quality=jpeg_quality,
+                           jpeg_backend=jpeg_backend)
+        self.roi_margin = roi_margin
+        self.use_roi = use_roi
+
+    @classmethod
+    def from_config(cls, cfg) -> "ForegroundPipeline":
+        """From a :class:`~thermalsynth_torch.config.PostprocessConfig`."""
+        return cls(cfg.blur_kernel, cfg.blur_sigma, cfg.noise_amount, cfg.noise_low, cfg.noise_high,
+                   cfg.jpeg_quality, cfg.jpeg_backend, cfg.roi_margin, cfg.use_roi)
+
+    def forward(self, fg: Tensor, mask: Tensor, bg: Tensor, seed: Tensor | int = 0) -> Tensor:
+        return degrade_and_composite(fg, mask, bg, seed, self.use_roi, self.roi_margin, **self.params)
