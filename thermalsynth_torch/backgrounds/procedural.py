@@ -34,6 +34,7 @@ import dataclasses
 import datetime as _dt
 import functools
 import math
+import statistics
 
 import cv2
 import numpy as np
@@ -359,6 +360,7 @@ class _Layout:
     water_box: tuple[int, int, int, int]  # y0, y1, x0, x1 bounding the water
     water_box_idx: np.ndarray  # indices of the water pixels inside the box
     water_xy: np.ndarray  # (2, P) ground metres X, Y
+    water_feat: np.ndarray  # (3, P) X, Y, 1: features for the wave phases
     water_jjt: np.ndarray  # (3, P) J J^T entries (a, b, c) of the image->ground Jacobian J, (m/px)^2
     water_far: np.ndarray  # (P,) px below water_top_y
     water_wall_dist: np.ndarray  # (P,) px from the wall strip
@@ -437,6 +439,7 @@ def _layout(geo: HarbourGeometry) -> _Layout:
         water_box=box,
         water_box_idx=ro(box_idx, np.int64),
         water_xy=ro(np.stack([gx, gy])),
+        water_feat=ro(np.stack([gx, gy, np.ones_like(gx)])),
         water_jjt=ro(np.stack([jac[0] ** 2 + jac[1] ** 2, jac[0] * jac[2] + jac[1] * jac[3], jac[2] ** 2 + jac[3] ** 2])),
         water_far=ro(wy + 0.5 - geo.water_top_y),
         water_wall_dist=ro(np.maximum(wall_dist, 0.0)),
@@ -745,15 +748,22 @@ def _sample_waves(rng: np.random.Generator, prm: ProceduralParams, lay: _Layout,
     amp = lam ** rng.uniform(-0.1, 0.4) * (0.35 + 0.65 * np.abs(np.sin(ang)))
     amp /= np.sqrt(0.5 * np.sum(amp**2))
     phase = rng.uniform(0.0, 2.0 * np.pi, n)
-    gx, gy = lay.water_xy
-    f32 = lambda a: a.astype(np.float32)[:, None]  # noqa: E731
-    theta = f32(kx) * gx[None, :] + f32(ky) * gy[None, :] + f32(phase)
-    # |J^T k|^2 (rad/px)^2 through the per-pixel quadratic form J J^T.
-    a, b, c = lay.water_jjt
-    freq2 = f32(kx * kx) * a[None, :] + f32(2.0 * kx * ky) * b[None, :] + f32(ky * ky) * c[None, :]
-    att = np.exp(freq2 * np.float32(-0.5 / 1.1**2))  # Nyquist is pi rad/px
-    resolved = np.sqrt(np.square(amp.astype(np.float32)) @ np.square(att) / np.sum(amp**2))
-    cos_sin = np.concatenate([np.cos(theta) * att, np.sin(theta) * att])
+    # Phases theta = kx X + ky Y + phase and the squared image-space frequency
+    # |J^T k|^2 (rad/px)^2 = k^T (J J^T) k are both linear in per-pixel
+    # features, so each is one BLAS product instead of many array passes.
+    k_lin = np.stack([kx, ky, phase], 1).astype(np.float32)
+    k_quad = np.stack([kx * kx, 2.0 * kx * ky, ky * ky], 1).astype(np.float32)
+    theta = k_lin @ lay.water_feat
+    att = k_quad @ lay.water_jjt
+    np.multiply(att, np.float32(-0.5 / 1.1**2), out=att)  # Nyquist is pi rad/px
+    np.exp(att, out=att)
+    amp32 = amp.astype(np.float32)
+    resolved = np.sqrt(np.square(amp32) @ np.square(att) / np.float32(np.sum(amp**2)))
+    cos_sin = np.empty((2 * n, theta.shape[1]), np.float32)
+    np.cos(theta, out=cos_sin[:n])
+    np.sin(theta, out=cos_sin[n:])
+    cos_sin[:n] *= att
+    cos_sin[n:] *= att
     m = 2
     env_lam = rng.uniform(8.0, 30.0, m)
     env_ang = theta0 + rng.normal(0.0, 0.4, m)
@@ -764,9 +774,9 @@ def _sample_waves(rng: np.random.Generator, prm: ProceduralParams, lay: _Layout,
         amp=amp.astype(np.float32),
         omega=np.sqrt(_G * k).astype(np.float32),
         resolved=resolved.astype(np.float32),
-        env_k=env_k,
-        env_phase=rng.uniform(0.0, 2.0 * np.pi, m),
-        env_omega=drift * 2.0 * np.pi / env_lam,
+        env_k=env_k.astype(np.float32),
+        env_phase=rng.uniform(0.0, 2.0 * np.pi, m).astype(np.float32),
+        env_omega=(drift * 2.0 * np.pi / env_lam).astype(np.float32),
         env_depth=float(rng.uniform(0.0, 0.45)),
     )
 
@@ -779,7 +789,7 @@ def _wave_texture(waves: _Waves, lay: _Layout, t_s: float) -> np.ndarray:
     gx, gy = lay.water_xy
     env = np.zeros_like(tex)
     for kk, ph, om in zip(waves.env_k, waves.env_phase, waves.env_omega):
-        env += np.cos(kk[0] * gx + kk[1] * gy + ph - om * t_s).astype(np.float32)
+        env += np.cos(kk[0] * gx + kk[1] * gy + (ph - om * np.float32(t_s)))
     return tex * (1.0 + waves.env_depth * 0.7 * env)
 
 
@@ -853,25 +863,41 @@ def procedural_harbour(
     static = (img * (1.0 - a_ov) + v_ov) * gain_map + bias
     idx = lay.water_idx
     a_w, v_w, g_w = a_ov.ravel()[idx], v_ov.ravel()[idx], gain_map.ravel()[idx]
-    far_w = (1.0 - waves.resolved) * streak_w
-    tex_scale = np.float32(look.water_tex / max(_near_std(_wave_texture(waves, lay, 0.0), lay), 1e-3))
+    streak_amp = look.water_tex * ((1.0 - waves.resolved) * streak_w + 0.2)
+    tex0 = _wave_texture(waves, lay, 0.0)
+    tex_scale = np.float32(look.water_tex / max(_near_std(tex0, lay), 1e-3))
 
     noise_seed = int(rng.integers(0, 2**63 - 1))
     out = np.empty((n_frames, h, w), np.uint8)
     for t in range(n_frames):
         # One child stream per frame keeps frame t independent of n_frames.
         frng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([noise_seed, t])))
-        tex = _wave_texture(waves, lay, t * prm.dt_s) * tex_scale
-        tex += _streaks(frng, lay) * (look.water_tex * far_w + 0.2 * look.water_tex)
-        glint = look.glint * np.square(np.clip(tex / look.water_tex - look.glint_thr, 0.0, 2.0))
-        water = water_base + tex + glint
-        frame = static.copy()
-        frame.ravel()[idx] = (water * (1.0 - a_w) + v_w) * g_w + bias
-        frame += frng.standard_normal((h, w), dtype=np.float32) * np.float32(look.noise)
-        frame += frng.standard_normal((h, 1), dtype=np.float32) * np.float32(0.3 * look.noise)  # row noise
-        np.clip(frame + 0.5, 0.0, 255.0, out=frame)
+        tex = tex0 if t == 0 else _wave_texture(waves, lay, t * prm.dt_s)
+        tex = tex * tex_scale + _streaks(frng, lay) * streak_amp
+        glint = look.glint * np.square(np.clip(tex * (1.0 / look.water_tex) - look.glint_thr, 0.0, 2.0))
+        water = (water_base + tex + glint) * (1.0 - a_w) + v_w
+        frame = static + _sensor_noise(frng, (h, w), look.noise)
+        frame.ravel()[idx] += water * g_w + bias - static.ravel()[idx]
+        np.clip(frame, 0.0, 255.0, out=frame)
         out[t] = frame.astype(np.uint8)
     return out
+
+
+# 256 equiprobable quantiles of N(0, 1): indexing them with random bytes is a
+# much cheaper Gaussian sensor noise than standard_normal (8-bit output anyway).
+_GAUSS_LUT = np.array([statistics.NormalDist().inv_cdf((i + 0.5) / 256.0) for i in range(256)], np.float32)
+_GAUSS_LUT /= _GAUSS_LUT.std()
+
+
+def _sensor_noise(rng: np.random.Generator, shape: tuple[int, int], sigma: float) -> np.ndarray:
+    """Per-frame sensor noise (levels): white Gaussian of std ``sigma`` plus a
+    weak row pattern (bolometer read-out), float32 with +0.5 for rounding."""
+    h, w = shape
+    raw = np.frombuffer(rng.bytes(h * w + h), np.uint8)
+    lut = _GAUSS_LUT * np.float32(sigma)
+    noise = lut[raw[: h * w]].reshape(h, w)
+    noise += lut[raw[h * w :]].reshape(h, 1) * np.float32(0.3) + np.float32(0.5)
+    return noise
 
 
 def _near_std(tex: np.ndarray, lay: _Layout) -> float:

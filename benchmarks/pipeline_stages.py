@@ -1,0 +1,146 @@
+"""Run time against error for the 2D pipeline stages, each variant against its
+reference in the same run. Prints a table and writes benchmarks/results/pipeline_stages.json.
+
+    python benchmarks/pipeline_stages.py [--repeats 30] [--device cpu|cuda]
+
+Stages: thermal shader (float16/bfloat16/float32 against float64), JPEG q5
+(kornia against libjpeg; region of interest against full frame), blur+noise+JPEG+
+composite (ROI against full frame), water warp (kornia against OpenCV). Errors
+are in 8-bit levels. Frames are the real LTD frames when ../shared/data/ltd
+exists, else procedural ones.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from thermalsynth_torch import load_config  # noqa: E402
+from thermalsynth_torch.jpeg import jpeg_kornia, jpeg_opencv  # noqa: E402
+from thermalsynth_torch.postprocess import degrade_and_composite  # noqa: E402
+from thermalsynth_torch.shader import thermal_shade  # noqa: E402
+from thermalsynth_torch.warp import water_warp, water_warp_opencv  # noqa: E402
+
+
+def timed(fn, repeats: int) -> tuple[float, float, object]:
+    """(median ms, interquartile range ms, last result)."""
+    fn()  # warm-up
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        if torch.cuda.is_available():
+            torch.cuda.synchronize()
+        ts.append((time.perf_counter() - t0) * 1e3)
+    q = statistics.quantiles(ts, n=4) if len(ts) >= 4 else [min(ts), 0, max(ts)]
+    return statistics.median(ts), q[2] - q[0], out
+
+
+def errors(a, b) -> dict:
+    a = torch.as_tensor(a).double().cpu()
+    b = torch.as_tensor(b).double().cpu()
+    d = (a - b).abs()
+    mse = float((d**2).mean())
+    return {"max_abs": float(d.max()), "mean_abs": float(d.mean()),
+            "psnr_db": float("inf") if mse == 0 else 10 * np.log10(255**2 / mse)}
+
+
+def frames_for_bench() -> np.ndarray:
+    ltd = sorted((ROOT.parent / "shared" / "data" / "ltd").glob("*.jpg"))
+    if len(ltd) >= 3:
+        import cv2
+
+        return np.stack([cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in ltd[:3]])
+    from thermalsynth_torch.backgrounds import make_background_source
+
+    return make_background_source(load_config()).clip(0, 3).frames
+
+
+def person(frames_shape, device):
+    t, h, w = frames_shape
+    mask = torch.zeros(1, t, h, w, device=device)
+    for i in range(t):
+        mask[0, i, 150 + 12 * i: 200 + 12 * i, 80 - 5 * i: 95 - 5 * i] = 1
+    return mask
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--repeats", type=int, default=30)
+    ap.add_argument("--device", default="cpu")
+    args = ap.parse_args()
+    dev = torch.device(args.device)
+    torch.set_num_threads(1)
+    cfg = load_config()
+    bg_np = frames_for_bench()
+    bg = torch.from_numpy(bg_np).float().to(dev)[None]  # (1, 3, H, W)
+    mask = person(bg_np.shape, dev)
+    rows = []
+
+    # Shader: a 3-frame full-resolution albedo clip.
+    g = torch.Generator().manual_seed(0)
+    alb = torch.rand(3, 3, *bg_np.shape[1:], generator=g, dtype=torch.float64).to(dev)
+    ms_ref, iqr_ref, ref = timed(lambda: thermal_shade(alb), args.repeats)
+    rows.append({"stage": "shader", "variant": "float64 (reference)", "ms": ms_ref, "iqr": iqr_ref,
+                 **errors(ref, ref)})
+    for dt in (torch.float32, torch.float16, torch.bfloat16):
+        for up in (True, False):
+            if dt == torch.float32 and not up:
+                continue
+            a = alb.to(dt)
+            ms, iqr, out = timed(lambda: thermal_shade(a, upcast=up), args.repeats)
+            name = f"{str(dt).split('.')[-1]}{'' if dt == torch.float32 else (' upcast' if up else ' native')}"
+            rows.append({"stage": "shader", "variant": name, "ms": ms, "iqr": iqr, **errors(out, ref)})
+
+    # JPEG q5 on full frames: libjpeg reference vs kornia.
+    ms_cv, iqr_cv, ref = timed(lambda: jpeg_opencv(bg, 5), args.repeats)
+    rows.append({"stage": "jpeg q5 (3 frames)", "variant": "opencv libjpeg (reference)", "ms": ms_cv,
+                 "iqr": iqr_cv, **errors(ref, ref)})
+    ms, iqr, out = timed(lambda: jpeg_kornia(bg, 5), max(args.repeats // 3, 3))
+    rows.append({"stage": "jpeg q5 (3 frames)", "variant": "kornia differentiable", "ms": ms, "iqr": iqr,
+                 **errors(out, ref)})
+
+    # Foreground chain (blur, noise, JPEG, composite): ROI against full frame.
+    fg = 41.17 * mask
+    for be in ("opencv", "kornia"):
+        reps = args.repeats if be == "opencv" else max(args.repeats // 3, 3)
+        ms_f, iqr_f, full = timed(lambda: degrade_and_composite(fg, mask, bg, 1, use_roi=False, jpeg_backend=be),
+                                  reps)
+        ms_r, iqr_r, roi = timed(lambda: degrade_and_composite(fg, mask, bg, 1, use_roi=True, jpeg_backend=be),
+                                 reps)
+        rows.append({"stage": f"blur+noise+jpeg+screen ({be})", "variant": "full frame (reference)", "ms": ms_f,
+                     "iqr": iqr_f, **errors(full, full)})
+        rows.append({"stage": f"blur+noise+jpeg+screen ({be})", "variant": "region of interest", "ms": ms_r,
+                     "iqr": iqr_r, **errors(roi, full)})
+
+    # Water warp: OpenCV reference vs kornia.
+    poly = cfg.warp.polygon
+    ms_cv, iqr_cv, ref = timed(lambda: water_warp_opencv(bg_np, poly), args.repeats)
+    rows.append({"stage": "water warp (3 frames)", "variant": "opencv warpPerspective (reference)", "ms": ms_cv,
+                 "iqr": iqr_cv, **errors(ref, ref)})
+    ms, iqr, out = timed(lambda: water_warp(bg[0], poly), args.repeats)
+    rows.append({"stage": "water warp (3 frames)", "variant": "kornia warp_perspective", "ms": ms, "iqr": iqr,
+                 **errors(out, ref)})
+
+    print(f"{'stage':34s} {'variant':36s} {'ms':>8s} {'iqr':>7s} {'max err':>9s} {'mean err':>9s} {'PSNR dB':>8s}")
+    for r in rows:
+        print(f"{r['stage']:34s} {r['variant']:36s} {r['ms']:8.2f} {r['iqr']:7.2f} {r['max_abs']:9.4f} "
+              f"{r['mean_abs']:9.5f} {r['psnr_db']:8.1f}")
+    out_dir = ROOT / "benchmarks" / "results"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    meta = {"device": str(dev), "torch": torch.__version__, "threads": torch.get_num_threads(),
+            "frame_shape": list(bg_np.shape), "repeats": args.repeats}
+    (out_dir / "pipeline_stages.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
