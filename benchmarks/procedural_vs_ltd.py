@@ -36,10 +36,11 @@ sys.path.insert(0, str(ROOT))
 from thermalsynth_torch.backgrounds.procedural import ProceduralHarbourSource, harbour_masks  # noqa: E402
 
 DEFAULT_LTD = ROOT.parent / "shared" / "data" / "ltd"
-# (x0, y0, x1, y1) px in 384x288: open water near the camera, and flat asphalt
-# right of the pole away from the pedestrians of the day frame.
+# (x0, y0, x1, y1) px in 384x288: open water near the camera, and the flattest
+# asphalt of all four real frames (right of the pole, clear of the wires and of
+# the pedestrians of the day frame), so that its residual is the noise floor.
 WATER_PATCH = (4, 210, 52, 258)
-QUAY_PATCH = (316, 200, 356, 240)
+QUAY_PATCH = (208, 246, 240, 278)
 PERCENTILES = (1, 5, 25, 50, 75, 95, 99)
 
 
@@ -124,7 +125,7 @@ def summarise(values: list[float]) -> dict:
 
 
 def spectrum_db_distance(s_real: np.ndarray, s_proc: np.ndarray) -> float:
-    """Mean absolute difference of two log spectra, dB."""
+    """Mean absolute difference of two log spectra over all frequency bins, dB."""
     return float(np.mean(np.abs(10.0 * np.log10(s_real + 1e-6) - 10.0 * np.log10(s_proc + 1e-6))))
 
 
@@ -139,11 +140,13 @@ def compare(real: np.ndarray, proc: np.ndarray) -> dict:
     real_pairs = [emd(a["_hist"], b["_hist"]) for i, a in enumerate(rs) for b in rs[i + 1 :]]
     spec = {}
     for region in ("water", "quay"):
-        sr = np.mean([s[f"_spec_{region}"] for s in rs], 0)
+        # Medians on both sides: the per-frequency centre of each set, robust
+        # to the one or two choppy frames that dominate a mean.
+        sr = np.median([s[f"_spec_{region}"] for s in rs], 0)
         sp = np.median([s[f"_spec_{region}"] for s in ps], 0)
         spec[region] = {
             "freq_cycles_per_px": (np.arange(1, len(sr) + 1) / (2 * (len(sr) + 1))).tolist(),
-            "real_mean": sr.tolist(),
+            "real_median": sr.tolist(),
             "procedural_median": sp.tolist(),
             "mean_abs_db_difference": spectrum_db_distance(sr, sp),
         }
@@ -171,9 +174,9 @@ def print_table(res: dict) -> str:
         r, p = v["real_summary"], v["procedural_summary"]
         rows.append((k, f"{r['mean']:7.1f} [{r['min']:6.1f}..{r['max']:6.1f}]", f"{p['mean']:7.1f} [{p['p10']:6.1f}..{p['p90']:6.1f}]"))
     h = res["histogram"]
-    rows.append(("EMD pooled hist real vs proc", f"{np.mean(h['emd_real_pairs_levels']):7.1f} (real pairs)", f"{h['emd_pooled_levels']:7.1f}"))
+    rows.append(("histogram EMD, levels", f"{np.mean(h['emd_real_pairs_levels']):7.1f} real vs real", f"{h['emd_pooled_levels']:7.1f} pooled vs pooled real"))
     for region, s in res["spectra"].items():
-        rows.append((f"hp spectrum {region}, mean |dB diff|", "", f"{s['mean_abs_db_difference']:7.1f}"))
+        rows.append((f"{region} residual spectrum, dB", "median spectrum", f"{s['mean_abs_db_difference']:7.1f} mean abs diff, medians"))
     w = [max(len(r[i]) for r in rows) for i in range(3)]
     lines = ["| " + " | ".join(r[i].ljust(w[i]) for i in range(3)) + " |" for r in rows]
     lines.insert(1, "|" + "|".join("-" * (w[i] + 2) for i in range(3)) + "|")
@@ -185,16 +188,16 @@ def print_table(res: dict) -> str:
 def side_by_side(real: np.ndarray, proc: np.ndarray, names: list[str], path: Path) -> None:
     """Real frames on the top row, procedural frames on the bottom row."""
     def label(img: np.ndarray, text: str) -> np.ndarray:
-        c = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
-        cv2.rectangle(c, (0, c.shape[0] - 16), (c.shape[1], c.shape[0]), (0, 0, 0), -1)
-        cv2.putText(c, text, (4, c.shape[0] - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+        c = img.copy()  # stays single-channel: a third of the PNG size
+        cv2.rectangle(c, (0, c.shape[0] - 16), (c.shape[1], c.shape[0]), 0, -1)
+        cv2.putText(c, text, (4, c.shape[0] - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, 255, 1, cv2.LINE_AA)
         return c
 
     top = np.concatenate([label(f, f"real {n}") for f, n in zip(real, names)], 1)
     bottom = np.concatenate([label(f, f"procedural #{i}") for i, f in enumerate(proc)], 1)
-    gap = np.full((4, top.shape[1], 3), 255, np.uint8)
+    gap = np.full((4, top.shape[1]), 255, np.uint8)
     path.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(path), np.concatenate([top, gap, bottom], 0))
+    cv2.imwrite(str(path), np.concatenate([top, gap, bottom], 0), [cv2.IMWRITE_PNG_COMPRESSION, 9])
 
 
 def stats_figure(res: dict, path: Path) -> None:
@@ -220,7 +223,7 @@ def stats_figure(res: dict, path: Path) -> None:
         f = s["freq_cycles_per_px"]
         for spec in res[f"_real_spec_{region}"]:
             ax[i + 1].semilogy(f, spec, color="tab:blue", alpha=0.35, lw=0.8)
-        ax[i + 1].semilogy(f, s["real_mean"], color="tab:blue", lw=2, label="real mean")
+        ax[i + 1].semilogy(f, s["real_median"], color="tab:blue", lw=2, label="real median")
         ax[i + 1].fill_between(f, res[f"_proc_spec_{region}_p10"], res[f"_proc_spec_{region}_p90"], color="tab:orange", alpha=0.25, label="procedural p10..p90")
         ax[i + 1].semilogy(f, s["procedural_median"], color="tab:orange", lw=2, label="procedural median")
         ax[i + 1].set(title=f"{region} patch: high-pass residual spectrum ({s['mean_abs_db_difference']:.1f} dB)",

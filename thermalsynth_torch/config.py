@@ -107,6 +107,72 @@ class WarpConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class SceneConfig:
+    """The 3D harbour scene matched to the real camera (paper 3.2).
+
+    World frame: metres, quay surface Z = 0 for X >= 0, stone edge X = 0,
+    water X < 0 with its surface ``drop_m`` below the quay, Y along the quay.
+    The camera pose is solved by plane-PnP from ``image_points`` (pixels) and
+    ``ground_points`` (quay-plane metres); another harbour is another YAML.
+    """
+
+    image_points: tuple = _f(((100.0, 216.0), (68.0, 144.0), (258.0, 132.0), (320.0, 154.0)),
+                             min_length=4, item_length=2, doc="image pixels (x, y) of the ground points")
+    ground_points: tuple = _f(((0.0, 15.0), (0.0, 54.6), (12.8, 50.1), (12.4, 33.1)),
+                              min_length=4, item_length=2, doc="quay-plane metres (X, Y)")
+    solve_focal: bool = _f(True, doc="also solve the focal length (lowers the reprojection error)")
+    drop_m: float = _f(2.5, gt=0.0, le=30.0, doc="quay surface to water surface, metres")
+    wall_batter_m: float = _f(0.5, ge=0.0, le=10.0, doc="how far the quay wall's foot lies beyond the edge, metres")
+    quay_y_range: tuple = _f((8.0, 60.0), range=True, doc="[Y min, Y max] of the quay where people appear, metres")
+    occluder_polygons: tuple = _f(
+        (
+            ((172.0, 0.0), (189.0, 0.0), (198.0, 288.0), (178.0, 288.0)),  # lamp pole
+            ((0.0, 274.0), (140.0, 268.0), (140.0, 281.0), (0.0, 287.0)),  # railing, bottom left
+        ),
+        doc="image-space polygons (pixels) of near occluders (pole, railing) over real backgrounds",
+        points_of_points=True,
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class PeopleConfig:
+    """Bodies, clothing and their thermal parameters (part-based shading)."""
+
+    preset: str = _f("part_based", choices=("part_based", "paper"),
+                     doc="paper: uniform emissivity 0.972 and 300.5 K on the whole figure")
+    skin_temperature_k: float = _f(306.0, gt=0.0, le=400.0, doc="bare skin (head, hands), kelvin")
+    clothing_temperature_k: tuple = _f((298.0, 303.0), range=True, gt=0.0, le=400.0,
+                                       doc="[min, max] clothing surface temperature, kelvin")
+    clothing_emissivity: tuple = _f((0.75, 0.95), range=True, ge=0.0, le=1.0,
+                                    doc="[min, max] clothing emissivity (cotton 0.95; textiles 0.7-0.83)")
+    skin_emissivity: float = _f(0.95, ge=0.0, le=1.0, doc="Table 1 human skin")
+    lod: str = _f("auto", doc="mesh level of detail: auto (by projected size) or a topology name")
+
+
+@dataclasses.dataclass(frozen=True)
+class MotionConfig:
+    """Motions and their sampling."""
+
+    frame_interval_s: float = _f(0.2, gt=0.0, le=5.0, doc="time between the frames of a clip, seconds")
+    fall_ratio: float = _f(0.5, ge=0.0, le=1.0, doc="share of fall (label 1) clips")
+    empty_ratio: float = _f(0.2, ge=0.0, le=1.0, doc="share of no-fall clips with no person")
+    fall_kinds: tuple = _f(("trip_topple", "slip_backwards", "jump_feet_first", "dive_head_first",
+                            "stumble_sideways"), names=True, doc="fall motions to sample")
+    no_fall_kinds: tuple = _f(("walk", "run", "stand", "sit_edge", "lean_over", "walk_near_edge"), names=True,
+                              doc="no-fall motions with a person")
+
+
+@dataclasses.dataclass(frozen=True)
+class DatasetConfig:
+    """The streaming dataset."""
+
+    min_visible_px: int = _f(12, ge=1, doc="warped water-region pixels of the person for a visible fall")
+    max_resample: int = _f(20, ge=1, le=1000, doc="tries to draw a fall that is visible before giving up")
+    background_cache: int = _f(64, ge=0, le=100000, doc="background clips kept per worker (LRU)")
+    epoch_size: int = _f(138000, ge=1, doc="samples per epoch (paper: 69,000 per class)")
+
+
+@dataclasses.dataclass(frozen=True)
 class ClipConfig:
     """The samples: how many consecutive frames are stacked as channels."""
 
@@ -132,6 +198,10 @@ class Config:
     background: BackgroundConfig = _f(factory=BackgroundConfig)
     warp: WarpConfig = _f(factory=WarpConfig)
     clip: ClipConfig = _f(factory=ClipConfig)
+    scene: SceneConfig = _f(factory=SceneConfig)
+    people: PeopleConfig = _f(factory=PeopleConfig)
+    motion: MotionConfig = _f(factory=MotionConfig)
+    dataset: DatasetConfig = _f(factory=DatasetConfig)
     demo: DemoConfig = _f(factory=DemoConfig)
 
     def to_dict(self) -> dict:
@@ -203,21 +273,50 @@ def _check_field(key: str, value: Any, tp: Any, meta: Mapping[str, Any]) -> Any:
             return None
         tp = args[0]
     if tp is tuple:
+        if meta.get("range"):
+            return _check_range(key, value, meta)
+        if meta.get("names"):
+            return _check_names(key, value)
+        if meta.get("points_of_points"):
+            if not isinstance(value, (list, tuple)):
+                raise ConfigError(f"{key}: expected a list of polygons, got {value!r}")
+            return tuple(_check_points(f"{key}[{i}]", v, {"min_length": 3, "item_length": 2})
+                         for i, v in enumerate(value))
         return _check_points(key, value, meta)
     value = _check_scalar(key, value, tp)
     _check_bounds(key, value, meta)
     return value
 
 
+def _check_range(key: str, value: Any, meta: Mapping[str, Any]) -> tuple:
+    """``[low, high]`` with ``low <= high``, each within the field's bounds."""
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise ConfigError(f"{key}: expected [low, high], got {value!r}")
+    lo, hi = (_check_scalar(f"{key}[{i}]", v, float) for i, v in enumerate(value))
+    for i, v in enumerate((lo, hi)):
+        _check_bounds(f"{key}[{i}]", v, meta)
+    if lo > hi:
+        raise ConfigError(f"{key}: low {lo} is above high {hi}")
+    return (lo, hi)
+
+
+def _check_names(key: str, value: Any) -> tuple:
+    if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+        raise ConfigError(f"{key}: expected a list of names, got {value!r}")
+    return tuple(value)
+
+
 def _check_points(key: str, value: Any, meta: Mapping[str, Any]) -> tuple:
     """A fixed-length list of fixed-length lists of finite numbers."""
     n, m = meta.get("length"), meta.get("item_length")
-    if not isinstance(value, (list, tuple)) or (n is not None and len(value) != n):
-        raise ConfigError(f"{key}: expected a list of {n} points [x, y], got {value!r}")
+    lo = meta.get("min_length", 0)
+    if not isinstance(value, (list, tuple)) or (n is not None and len(value) != n) or len(value) < lo:
+        what = f"{n}" if n is not None else f"at least {lo}"
+        raise ConfigError(f"{key}: expected a list of {what} points {'[x, y]' if m == 2 else f'of {m} numbers'}, got {value!r}")
     out = []
     for i, item in enumerate(value):
         if not isinstance(item, (list, tuple)) or (m is not None and len(item) != m):
-            raise ConfigError(f"{key}[{i}]: expected [x, y], got {item!r}")
+            raise ConfigError(f"{key}[{i}]: expected {'[x, y]' if m == 2 else f'{m} numbers'}, got {item!r}")
         out.append(tuple(_check_scalar(f"{key}[{i}]", v, float) for v in item))
     return tuple(out)
 

@@ -24,12 +24,16 @@ class BackgroundClip:
         air_temperature_c: air temperature in degrees Celsius, when known
             (from LTD ``metadata.csv``), else ``None``.
         timestamp: recording date and time of the first frame, when known.
+        occlusion: optional bool ``(H, W)``: pixels where something near the
+            camera (pole, wires, railing) hides whatever stands behind it; a
+            source that draws its own occluders (the procedural one) knows them.
     """
 
     frames: np.ndarray
     clip_id: str
     air_temperature_c: float | None = None
     timestamp: _dt.datetime | None = None
+    occlusion: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         f = self.frames

@@ -21,7 +21,8 @@ Everything is in 8-bit levels (0..255). One clip is a pure function of its
 random generator, so :class:`ProceduralHarbourSource` clip ``i`` depends only
 on ``(seed, i, n_frames, frame_size)``. The static layer is drawn once per clip;
 each frame only re-renders the water pixels and adds noise, which keeps a
-3-frame 384x288 clip at a few milliseconds on one CPU core.
+3-frame 384x288 clip at about 13 ms on one CPU core (~10 ms static layer,
+~1.2 ms per frame).
 
 The levels and contrasts were tuned against four real LTD frames (see
 ``benchmarks/procedural_vs_ltd.py`` and ``docs/backgrounds.md``); the scene is
@@ -35,6 +36,7 @@ import datetime as _dt
 import functools
 import math
 import statistics
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -75,8 +77,9 @@ class HarbourGeometry:
         wall_width: width of the sloping quay-wall strip left of the edge at
             row ``wall_ref_y``, px; it shrinks linearly to 0 at ``horizon_y``.
         wall_ref_y: row at which ``wall_width`` is measured, px.
-        horizon_y: row of the vanishing point of the lines along the quay, px.
-        vanishing_point: ``(x, y)`` where lines parallel to the quay edge meet, px.
+        horizon_y: row of the vanishing point of the lines along the quay, px
+            (they meet near (36, 53); the quay-plane homography below puts
+            it at (32, 64), within its ~8 px error).
         pole_x: centre of the lamp pole at the top of the image, px.
         pole_width: pole width at the top, px (it widens by 1.35x to the bottom).
         pole_slant: horizontal shift of the pole centre from top to bottom, px.
@@ -98,7 +101,6 @@ class HarbourGeometry:
     wall_width: float = 25.0
     wall_ref_y: float = 216.0
     horizon_y: float = 53.0
-    vanishing_point: tuple[float, float] = (36.0, 53.0)
     pole_x: float = 180.0
     pole_width: float = 14.0
     pole_slant: float = 7.0
@@ -134,7 +136,6 @@ class HarbourGeometry:
             wall_width=self.wall_width * sx,
             wall_ref_y=self.wall_ref_y * sy,
             horizon_y=self.horizon_y * sy,
-            vanishing_point=pt(self.vanishing_point),
             pole_x=self.pole_x * sx,
             pole_width=self.pole_width * sx,
             pole_slant=self.pole_slant * sx,
@@ -192,18 +193,18 @@ class ProceduralParams:
         offset: global offset range, levels.
     """
 
-    asphalt_level: tuple[float, float] = (80.0, 112.0)
-    contrast_bias: float = 12.0
+    asphalt_level: tuple[float, float] = (86.0, 116.0)
+    contrast_bias: float = 0.0
     contrast_sun: float = 35.0
     contrast_per_kelvin: float = 2.5
     contrast_clear: float = 30.0
-    contrast_noise: float = 12.0
-    contrast_range: tuple[float, float] = (-60.0, 70.0)
-    water_texture: tuple[float, float] = (2.0, 32.0)
-    n_waves: int = 40
-    wave_length_m: tuple[float, float] = (0.35, 10.0)
+    contrast_noise: float = 10.0
+    contrast_range: tuple[float, float] = (-50.0, 60.0)
+    water_texture: tuple[float, float] = (1.0, 25.0)
+    n_waves: int = 32
+    wave_length_m: tuple[float, float] = (0.12, 2.5)
     dt_s: float = 1.0
-    sensor_noise: tuple[float, float] = (0.9, 2.2)
+    sensor_noise: tuple[float, float] = (0.7, 1.8)
     vignetting: tuple[float, float] = (0.0, 0.08)
     gain: tuple[float, float] = (0.92, 1.08)
     offset: tuple[float, float] = (-6.0, 6.0)
@@ -252,7 +253,7 @@ def sample_conditions(rng: np.random.Generator) -> HarbourConditions:
 
     The date falls inside the LTD recording period; the air temperature follows
     Danish monthly means with a diurnal cycle and weather noise, clipped to
-    -5..25 C; the water temperature lags the season (2..16 C).
+    -5..25 C; the water temperature lags the season (about 2.5..15.5 C).
     """
     day = float(rng.uniform(0.0, _LTD_DAYS))
     hour = float(rng.uniform(0.0, 24.0))
@@ -278,13 +279,15 @@ def sample_conditions(rng: np.random.Generator) -> HarbourConditions:
 class _Look:
     """Per-clip levels (8-bit) derived from the conditions plus noise."""
 
+    sun: float  # daylight 0..1 of the conditions
     asphalt: float
     contrast: float  # quay minus water, levels
     water_far: float  # level change of the water towards its far edge
     water_far_len: float  # decay of that change, px below water_top_y
     water_tex: float  # texture std, levels
     glint: float  # glint strength, levels
-    glint_thr: float  # glint threshold in texture stds
+    glint_thr: float  # slope (texture stds) of the facets that reflect warm surroundings
+    glint_width: float  # width of that slope band, texture stds
     wall: float
     pole: float
     sky: float
@@ -295,6 +298,8 @@ class _Look:
     wire_light: float
     railing: float
     noise: float
+    noise_corr: float  # correlation length of the sensor noise, px
+    blur: float
     vignetting: float
     gain: float
     offset: float
@@ -320,28 +325,33 @@ def _sample_look(rng: np.random.Generator, prm: ProceduralParams, c: HarbourCond
     )
     contrast = float(np.clip(contrast, *prm.contrast_range))
     lo, hi = prm.water_texture
-    tex = lo + (hi - lo) * (c.wind_speed_ms / 12.0) ** 1.2 * float(rng.uniform(0.6, 1.2))
+    tex = lo + (hi - lo) * (c.wind_speed_ms / 12.0) ** 1.5 * float(rng.uniform(0.6, 1.3))
     glint = c.daylight * (0.5 + clear) * float(rng.uniform(40.0, 110.0)) + float(rng.uniform(0.0, 25.0))
+    glint *= min(1.0, tex / 15.0)  # calm water has few facets steep enough to reflect
     warm_fixtures = night * (0.5 + 0.5 * clear)
-    top = float(np.clip(150.0 + 50.0 * rng.uniform() + 50.0 * c.daylight, 140.0, 255.0))
+    top = float(np.clip(155.0 + 60.0 * rng.uniform() + 60.0 * c.daylight, 140.0, 255.0))
     return _Look(
+        sun=c.daylight,
         asphalt=asphalt,
         contrast=contrast,
-        water_far=float(35.0 - 80.0 * clear + rng.normal(0.0, 15.0)),
-        water_far_len=_u(rng, (15.0, 60.0)),
+        water_far=float(45.0 - 120.0 * clear + rng.normal(0.0, 20.0)),
+        water_far_len=_u(rng, (25.0, 90.0)),
         water_tex=float(np.clip(tex, lo, hi)),
         glint=glint,
-        glint_thr=_u(rng, (1.2, 2.2)),
+        glint_thr=_u(rng, (0.6, 1.8)),
+        glint_width=_u(rng, (0.15, 0.45)),
         wall=asphalt + float(np.clip(5.0 + 65.0 * warm_fixtures + rng.normal(0.0, 12.0), -15.0, 90.0)),
         pole=asphalt + float(np.clip(5.0 + 70.0 * warm_fixtures + rng.normal(0.0, 12.0), -10.0, 95.0)),
-        sky=float(np.clip(3.0 + 90.0 * c.cloud_cover**2 + rng.normal(0.0, 6.0), 0.0, 100.0)),
+        sky=float(np.clip(95.0 * c.cloud_cover**4 + rng.normal(-4.0, 6.0), -10.0, 100.0)),
         top_bar=top,
-        far=_u(rng, (105.0, 150.0)),
+        far=_u(rng, (125.0, 175.0)),
         roof=_u(rng, (15.0, 100.0)),
         wire_dark=_u(rng, (0.0, 30.0)),
         wire_light=_u(rng, (150.0, 215.0)),
         railing=_u(rng, (60.0, 115.0)),
         noise=_u(rng, prm.sensor_noise),
+        noise_corr=_u(rng, (0.8, 1.3)),
+        blur=_u(rng, (0.5, 0.9)),
         vignetting=_u(rng, prm.vignetting),
         gain=_u(rng, prm.gain),
         offset=_u(rng, prm.offset),
@@ -491,54 +501,100 @@ def harbour_masks(geometry: HarbourGeometry | None = None, frame_size: tuple[int
 def _smooth_noise(rng: np.random.Generator, shape: tuple[int, int], cells: tuple[int, int]) -> np.ndarray:
     """Low-frequency noise (std ~1) by bicubic upsampling of a coarse grid."""
     g = rng.standard_normal((cells[0] + 3, cells[1] + 3)).astype(np.float32)
-    big = cv2.resize(g, (shape[1] + 2 * shape[1] // cells[1], shape[0] + 2 * shape[0] // cells[0]), interpolation=cv2.INTER_CUBIC)
+    size = (shape[1] + 2 * shape[1] // cells[1], shape[0] + 2 * shape[0] // cells[0])
+    # Bicubic to a quarter of the size, then bilinear: same look, a third of the time.
+    small = cv2.resize(g, (max(size[0] // 4, 2), max(size[1] // 4, 2)), interpolation=cv2.INTER_CUBIC)
+    big = cv2.resize(small, size, interpolation=cv2.INTER_LINEAR)
     oy, ox = shape[0] // cells[0], shape[1] // cells[1]
     return big[oy : oy + shape[0], ox : ox + shape[1]] / 0.8
 
 
 def _draw_far_band(rng: np.random.Generator, img: np.ndarray, geo: HarbourGeometry, look: _Look) -> None:
-    """Sky strip, buildings with window blocks across the harbour and the
-    right-hand building with its dark roof; drawn in place (levels)."""
+    """Sky strip, buildings with window blocks across the harbour, the far
+    end of the quay and the right-hand building with its dark roof; drawn in
+    place (levels)."""
     h, w = img.shape
     sx, sy = w / _REF_W, h / _REF_H
     bottom = int(round(max(geo.water_top_y, geo.quay_far_y))) + 1
     img[:bottom] = look.sky
-    x = 0.0
-    while x < w:
-        bw = rng.uniform(14.0, 60.0) * sx
-        # Buildings across the harbour are lower on the left; the block above the
-        # quay reaches nearly to the top bar.
-        top_range = (22.0, 50.0) if x < 110.0 * sx else (10.0, 28.0)
-        top = rng.uniform(*top_range) * sy
-        lvl = look.far + rng.normal(0.0, 20.0)
-        x0, x1, y0 = int(x), int(min(w, x + bw)), int(top)
+    # Back row: tall blocks; the one above the quay reaches nearly to the top bar.
+    _building_row(rng, img, (0.0, w), lambda x: (22.0, 45.0) if x < 110.0 * sx else (10.0, 26.0), bottom, look.far, (sx, sy), shop_p=0.5)
+    # Front row across the harbour: lower, busier, with more contrast.
+    _building_row(rng, img, (0.0, 115.0 * sx), lambda x: (44.0, 70.0), bottom, look.far + 10.0, (sx, sy), spread=32.0)
+    _far_details(rng, img, geo, look, bottom)
+    _draw_right_building(rng, img, geo, look)
+    band = img[:bottom]
+    band += _smooth_noise(rng, band.shape, (3, 10)) * rng.uniform(3.0, 9.0)
+    band += rng.standard_normal(band.shape, dtype=np.float32) * np.float32(rng.uniform(1.0, 4.0))
+
+
+def _building_row(
+    rng: np.random.Generator,
+    img: np.ndarray,
+    x_range: tuple[float, float],
+    top_range: Callable[[float], tuple[float, float]],
+    bottom: int,
+    level: float,
+    scale: tuple[float, float],
+    spread: float = 24.0,
+    shop_p: float = 0.0,
+) -> None:
+    """Side-by-side facade blocks from ``x_range[0]`` to ``x_range[1]`` px with
+    tops drawn from ``top_range(x)`` (px in 384x288) and window grids."""
+    sx, sy = scale
+    x = x_range[0]
+    while x < x_range[1]:
+        bw = rng.uniform(12.0, 60.0) * sx
+        top = rng.uniform(*top_range(x)) * sy
+        lvl = level + rng.normal(0.0, spread)
+        x0, x1, y0 = int(x), int(min(x_range[1], x + bw)), int(top)
         img[y0:bottom, x0:x1] = lvl
-        if rng.uniform() < 0.8:
-            _windows(rng, img[y0:bottom, x0:x1], lvl, (sx, sy), tall=False)
+        if rng.uniform() < 0.85:
+            _windows(rng, img[y0:bottom, x0:x1], lvl, scale, tall=False)
         if rng.uniform() < 0.5:  # eaves / balconies: thin bright lines
             yl = int(rng.uniform(y0 + 2, max(y0 + 3, bottom - 4)))
-            img[yl : yl + max(1, int(sy)), x0:x1] = lvl + rng.uniform(15.0, 60.0)
+            img[yl : yl + max(1, int(sy)), x0:x1] = lvl + rng.uniform(15.0, 70.0)
+        if rng.uniform() < shop_p:  # lit (warm) shop fronts: the brightest pixels of real frames
+            ys0 = int(bottom - rng.uniform(14.0, 30.0) * sy)
+            shop = img[ys0 : ys0 + int(rng.uniform(5.0, 14.0) * sy), x0:x1]
+            _windows(rng, shop, float(rng.uniform(175.0, 255.0)) - 40.0, scale, tall=False)
         x += bw
-    # far quay / boats: a darker band right above the water line, left of the edge
+
+
+def _far_details(rng: np.random.Generator, img: np.ndarray, geo: HarbourGeometry, look: _Look, bottom: int) -> None:
+    """The far end of the quay between the edge and the right building, and
+    small warm/cold objects (boats, cars, lit doors) along the far shore."""
+    h, w = img.shape
+    sx, sy = w / _REF_W, h / _REF_H
+    # far shore / boats: a darker band right above the water line, left of the edge
     yb0 = int(geo.water_top_y - rng.uniform(6.0, 14.0) * sy)
     x_edge = int(geo.edge_x(geo.water_top_y))
-    img[yb0 : int(geo.water_top_y) + 1, :x_edge] += rng.normal(-15.0, 15.0)
-    _draw_right_building(rng, img, geo, look)
+    img[yb0 : int(geo.water_top_y) + 1, :x_edge] += rng.normal(-15.0, 20.0)
+    for _ in range(int(rng.integers(15, 40))):
+        x = rng.uniform(0.0, geo.building_x)
+        y = rng.uniform(55.0 * sy, bottom - 2)
+        dw, dh = rng.uniform(1.0, 7.0) * sx, rng.uniform(1.0, 5.0) * sy
+        lvl = float(np.clip(look.far + rng.normal(0.0, 45.0), 0.0, 255.0))
+        cv2.rectangle(img, (int(x), int(y)), (int(x + dw), int(y + dh)), lvl, -1)
 
 
 def _windows(rng: np.random.Generator, block: np.ndarray, lvl: float, scale: tuple[float, float], tall: bool) -> None:
-    """Grid of window rectangles in a facade block (in place)."""
+    """Grid of window rectangles in a facade block (in place); ``tall``
+    gives the ground-floor doors and shop windows of the right building."""
     bh, bw = block.shape
     sx, sy = scale
     pitch_x = rng.uniform(7.0, 14.0) * sx if not tall else rng.uniform(15.0, 22.0) * sx
-    pitch_y = rng.uniform(7.0, 13.0) * sy if not tall else rng.uniform(24.0, 34.0) * sy
+    pitch_y = rng.uniform(7.0, 13.0) * sy
     win_w = pitch_x * rng.uniform(0.3, 0.6)
-    win_h = pitch_y * rng.uniform(0.3, 0.6) if not tall else pitch_y * rng.uniform(0.45, 0.7)
+    win_h = pitch_y * rng.uniform(0.3, 0.6)
     cols = ((np.arange(bw) - rng.uniform(0, pitch_x)) % pitch_x) < win_w
-    rows = ((np.arange(bh) - rng.uniform(2, pitch_y)) % pitch_y) < win_h
+    if tall:  # one storey: doors and shop windows span the block
+        rows = np.arange(bh) < bh * rng.uniform(0.6, 1.0)
+    else:
+        rows = ((np.arange(bh) - rng.uniform(2, pitch_y)) % pitch_y) < win_h
     rows[: max(1, int(2 * sy))] = False
     # Lit or sun-warmed windows and frames show bright; glass reflecting the sky dark.
-    wl = lvl + rng.uniform(-30.0, 75.0)
+    wl = min(255.0, lvl + rng.uniform(-20.0, 110.0) if not tall else rng.uniform(175.0, 255.0))
     block[np.outer(rows, cols)] = wl
 
 
@@ -550,7 +606,11 @@ def _draw_right_building(rng: np.random.Generator, img: np.ndarray, geo: Harbour
     base = int(geo.building_base_y)
     facade = look.far + rng.uniform(-15.0, 35.0)
     img[eave:base, bx:] = facade
-    _windows(rng, img[eave + int(4 * sy) : base - int(4 * sy), bx:], facade, (sx, sy), tall=True)
+    # Upper floors: ordinary windows; ground floor: tall doors and shop
+    # windows, the warmest part of the facade in the real frames.
+    ground = base - int(rng.uniform(30.0, 40.0) * sy)
+    _windows(rng, img[eave + int(4 * sy) : ground - int(3 * sy), bx:], facade, (sx, sy), tall=False)
+    _windows(rng, img[ground : base - int(3 * sy), bx:], facade, (sx, sy), tall=True)
     roof = np.array([[bx, eave], [bx + 12 * sx, eave - 6 * sy], [w, rng.uniform(14.0, 24.0) * sy], [w, eave]], np.int32)
     cv2.fillPoly(img, [roof], float(look.roof))
     img[eave : eave + max(1, int(2 * sy)), bx:] = facade + rng.uniform(10.0, 50.0)  # eave edge
@@ -587,23 +647,48 @@ def _draw_quay(rng: np.random.Generator, img: np.ndarray, lay: _Layout, geo: Har
     # its amplitude fades where a pixel covers many texels.
     tile = rng.standard_normal((64, 64)).astype(np.float32)
     grain = _sample_tile(tile, gx / 0.15, gy / 0.15)
-    grain *= rng.uniform(0.8, 3.0) / np.sqrt(1.0 + (np.maximum(fx, fy) / 0.15) ** 2 * 0.3)
-    val = look.asphalt + patches + grain + rng.uniform(-0.15, 0.15) * np.clip(gy - 20.0, -20.0, 80.0)
+    grain *= (rng.uniform(0.5, 2.0) + 2.0 * look.sun) / np.sqrt(1.0 + (np.maximum(fx, fy) / 0.15) ** 2 * 0.3)
+    val = look.asphalt + patches + grain
+    val += rng.uniform(-0.15, 0.15) * np.clip(gy - 20.0, -20.0, 80.0)  # far quay seen at a grazing angle
+    val += rng.uniform(-1.5, 1.5) * np.clip(gx - 5.0, -5.0, 10.0)  # shade of the buildings, wet patches
+    # The promenade along the edge is paved differently from the quay.
+    prom = rng.uniform(1.5, 4.5)
+    val += rng.uniform(-15.0, 12.0) / (1.0 + np.exp(np.clip((gx - prom) / np.maximum(fx, 0.02), -30.0, 30.0)))
     # Lines along the quay (X = const) converge towards the vanishing point.
     lines = [(rng.uniform(0.1, 0.35), rng.uniform(-5.0, 35.0), 0.15)]  # kerb at the edge
-    for _ in range(int(rng.integers(2, 6))):
-        lines.append((rng.uniform(0.8, 14.0), rng.uniform(-25.0, 40.0), rng.uniform(0.08, 0.3)))
+    lines.append((prom, rng.uniform(5.0, 30.0), rng.uniform(0.06, 0.18)))  # bright promenade line
+    for _ in range(int(rng.integers(0, 4))):
+        lines.append((rng.uniform(0.8, 14.0), rng.uniform(-15.0, 25.0), rng.uniform(0.05, 0.2)))
     for x_m, amp, wid in lines:
         val += amp * _gauss_line(gx - x_m, fx, wid)
     pitch = rng.uniform(4.0, 12.0)
-    joint_amp = rng.uniform(-8.0, 8.0)
+    joint_amp = rng.uniform(-6.0, 6.0)
     val += joint_amp * _gauss_line(((gy + rng.uniform(0, pitch)) % pitch) - 0.5 * pitch, fy, 0.1)
     img.ravel()[lay.quay_idx] = val
+    _far_quay(rng, img, geo)
     _draw_quay_objects(rng, img, geo, look)
 
 
+def _far_quay(rng: np.random.Generator, img: np.ndarray, geo: HarbourGeometry) -> None:
+    """The far end of the quay above ``quay_far_y``, between the edge and the
+    right building: continues the first quay row upwards (in place) so that
+    there is no seam, with a few dark and light specks (people, bollards)."""
+    sy = img.shape[0] / _REF_H
+    y_q = int(math.ceil(geo.quay_far_y))
+    y0 = int(geo.quay_far_y - rng.uniform(10.0, 18.0) * sy)
+    x_b = int(geo.building_x)
+    for y in range(max(y0, 0), y_q):
+        x_a = int(math.ceil(geo.edge_x(y + 0.5) - 0.5))
+        img[y, x_a:x_b] = img[y_q, x_a:x_b] + rng.normal(0.0, 3.0)
+    for _ in range(int(rng.integers(3, 12))):
+        y = int(rng.uniform(y0, y_q))
+        x = int(rng.uniform(geo.edge_x(y), x_b))
+        img[y : y + int(rng.integers(1, 4)), x : x + int(rng.integers(1, 3))] += rng.normal(0.0, 40.0)
+
+
 def _draw_quay_objects(rng: np.random.Generator, img: np.ndarray, geo: HarbourGeometry, look: _Look) -> None:
-    """Boxes/benches and ground lamps, sized by their distance (in place)."""
+    """Boxes/benches, railing posts and ground lamps, sized by their
+    distance (in place)."""
     hom_inv = np.linalg.inv(geo.homography())
 
     def to_img(x_m: float, y_m: float) -> tuple[float, float, float]:
@@ -612,18 +697,25 @@ def _draw_quay_objects(rng: np.random.Generator, img: np.ndarray, geo: HarbourGe
         a, b = p[:2] / p[2], q[:2] / q[2]
         return float(a[0]), float(a[1]), float(np.hypot(*(b - a)))  # px per metre
 
-    for _ in range(int(rng.integers(3, 8))):
+    for _ in range(int(rng.integers(2, 7))):
         x_i, y_i, ppm = to_img(rng.uniform(1.0, 4.5), rng.uniform(8.0, 70.0))
-        bw, bh = rng.uniform(0.6, 1.5) * ppm, rng.uniform(0.6, 1.2) * ppm
+        bw, bh = rng.uniform(0.5, 1.2) * ppm, rng.uniform(0.5, 1.1) * ppm
         lvl = look.asphalt + rng.uniform(15.0, 75.0)
         p0, p1 = (int(x_i - bw / 2), int(y_i - bh)), (int(x_i + bw / 2), int(y_i))
         cv2.rectangle(img, p0, p1, float(lvl), -1)
         cv2.rectangle(img, p0, (p1[0], p0[1] + max(1, int(0.15 * bh))), float(lvl + rng.uniform(5.0, 30.0)), -1)
-    y_m = rng.uniform(3.0, 8.0)
-    lamp_x, lamp_lvl, step = rng.uniform(0.8, 1.6), rng.uniform(170.0, 250.0), rng.uniform(6.0, 12.0)
-    while y_m < 90.0:
+    # Railing posts along the edge, about 1 m tall.
+    y_m, step, lvl = rng.uniform(12.0, 20.0), rng.uniform(4.0, 8.0), look.wall + rng.uniform(-15.0, 15.0)
+    if rng.uniform() < 0.8:
+        while y_m < 120.0:
+            x_i, y_i, ppm = to_img(0.25, y_m)
+            cv2.line(img, (int(x_i), int(y_i)), (int(x_i), int(y_i - 0.9 * ppm)), float(lvl), 1)
+            y_m += step
+    y_m = rng.uniform(3.0, 10.0)
+    lamp_x, lamp_lvl, step = rng.uniform(0.8, 1.6), rng.uniform(150.0, 250.0), rng.uniform(9.0, 16.0)
+    while y_m < 60.0:
         x_i, y_i, ppm = to_img(lamp_x, y_m)
-        r = max(1, int(round(0.25 * ppm)))
+        r = max(1, int(round(0.12 * ppm)))
         cv2.rectangle(img, (int(x_i) - r, int(y_i) - max(0, r // 2)), (int(x_i) + r, int(y_i)), float(lamp_lvl), -1)
         y_m += step
 
@@ -641,8 +733,21 @@ def _draw_wall(rng: np.random.Generator, img: np.ndarray, lay: _Layout, look: _L
     img.ravel()[lay.wall_idx] = val
 
 
-def _draw_pole(rng: np.random.Generator, img: np.ndarray, geo: HarbourGeometry, look: _Look) -> None:
-    """Lamp pole over the full height with cylinder shading and a bracket."""
+def _surface_grain(rng: np.random.Generator, img: np.ndarray, lay: _Layout, look: _Look) -> None:
+    """Static pixel-scale texture of asphalt and stone (levels, in place):
+    what stays after the paper's temporal median, stronger in sunshine.
+    Added after the optics blur because the real residual spectrum of the
+    quay is flat up to the pixel pitch."""
+    h, w = img.shape
+    raw = np.frombuffer(rng.bytes(h * w), np.uint8)
+    amp = rng.uniform(0.2, 0.8) + 1.0 * look.sun
+    for idx in (lay.quay_idx, lay.wall_idx):
+        img.ravel()[idx] += _GAUSS_LUT[raw[idx]] * np.float32(amp)
+
+
+def _draw_pole(rng: np.random.Generator, img: np.ndarray, geo: HarbourGeometry, look: _Look) -> np.ndarray:
+    """Lamp pole over the full height with cylinder shading and a bracket;
+    returns its coverage (0..1 per pixel)."""
     h, w = img.shape
     sx, sy = w / _REF_W, h / _REF_H
     cx0 = geo.pole_x + rng.uniform(-2.0, 2.0) * sx
@@ -651,13 +756,14 @@ def _draw_pole(rng: np.random.Generator, img: np.ndarray, geo: HarbourGeometry, 
     cx = cx0 + geo.pole_slant * yy / h
     half = hw0 + (hw1 - hw0) * yy / h
     xs = np.arange(w, dtype=np.float32)[None, :] + 0.5
-    rel = (xs - cx) / half  # -1..1 across the pole
-    inside = np.abs(rel) < 1.0
+    rel = np.clip((xs - cx) / half, -1.0, 1.0)  # -1..1 across the pole
+    cover = np.clip(half + 0.5 - np.abs(xs - cx), 0.0, 1.0)  # anti-aliased silhouette
     shade = look.pole + rng.uniform(3.0, 12.0) * np.cos(0.5 * np.pi * rel) - rng.uniform(0.0, 8.0) * rel
-    np.copyto(img, shade, where=inside)
+    img += cover * (shade - img)
     yb = rng.uniform(205.0, 222.0) * sy  # bracket / cable box
     cb = cx0 + geo.pole_slant * yb / h
     cv2.rectangle(img, (int(cb - 1.4 * hw1), int(yb)), (int(cb + 1.4 * hw1), int(yb + 3 * sy)), float(look.pole + rng.uniform(-10, 25)), -1)
+    return cover
 
 
 def _overlays(rng: np.random.Generator, geo: HarbourGeometry, look: _Look) -> tuple[np.ndarray, np.ndarray]:
@@ -690,8 +796,8 @@ def _overlays(rng: np.random.Generator, geo: HarbourGeometry, look: _Look) -> tu
         light.append((geo.pole_x / sx, 215 + j(5), 215 + j(10), 100 + j(10)))
         light.append((geo.pole_x / sx, 215 + j(5), 150 + j(10), 105 + j(10)))
     if rng.uniform() < 0.7:  # mast on the right
-        light.append((330 + j(5), 60, 333 + j(5), 288))
-    lines(light, 1, rng.uniform(0.35, 0.75), look.wire_light)
+        light.append((330 + j(5), 60, 332 + j(5), rng.uniform(160, 288)))
+    lines(light, 1, rng.uniform(0.3, 0.6), look.wire_light)
     # Railing: dark bar along the bottom left with a bright top edge, lighter deck below.
     m = np.zeros((h, w), np.uint8)
     y0 = geo.railing_y + rng.uniform(-2.0, 2.0) * sy
@@ -730,7 +836,7 @@ class _Waves:
     env_depth: float
 
 
-def _sample_waves(rng: np.random.Generator, prm: ProceduralParams, lay: _Layout, look: _Look) -> _Waves:
+def _sample_waves(rng: np.random.Generator, prm: ProceduralParams, lay: _Layout) -> _Waves:
     """Random wave components (wind-driven spectrum with a main direction).
 
     Each component is a travelling sinusoid in ground metres; its image-space
@@ -741,24 +847,28 @@ def _sample_waves(rng: np.random.Generator, prm: ProceduralParams, lay: _Layout,
     lam = np.exp(rng.uniform(np.log(prm.wave_length_m[0]), np.log(prm.wave_length_m[1]), n))
     k = 2.0 * np.pi / lam
     theta0 = rng.uniform(0.0, 2.0 * np.pi)
-    ang = theta0 + rng.normal(0.0, 0.6, n)
+    ang = theta0 + rng.normal(0.0, 1.0, n)
     kx, ky = k * np.cos(ang), k * np.sin(ang)
-    # Slope spectrum: brightness follows surface slope, roughly flat in k for
-    # wind waves; weight components seen end-on (k along the view, Y) higher.
-    amp = lam ** rng.uniform(-0.1, 0.4) * (0.35 + 0.65 * np.abs(np.sin(ang)))
+    # Brightness follows surface slope; the slope spectrum of wind waves is
+    # roughly flat in k, with a per-clip tilt. Perspective squeezes the
+    # ground ~5x vertically near the camera, which turns these ripples into
+    # the short horizontal dashes of the real LTD water.
+    amp = lam ** rng.uniform(-0.2, 0.3)
     amp /= np.sqrt(0.5 * np.sum(amp**2))
     phase = rng.uniform(0.0, 2.0 * np.pi, n)
     # Phases theta = kx X + ky Y + phase and the squared image-space frequency
     # |J^T k|^2 (rad/px)^2 = k^T (J J^T) k are both linear in per-pixel
-    # features, so each is one BLAS product instead of many array passes.
+    # features, so each is one small product instead of many array passes.
+    # einsum rather than @: these products are too small for BLAS threads,
+    # which only spin and double the CPU time in parallel data loaders.
     k_lin = np.stack([kx, ky, phase], 1).astype(np.float32)
     k_quad = np.stack([kx * kx, 2.0 * kx * ky, ky * ky], 1).astype(np.float32)
-    theta = k_lin @ lay.water_feat
-    att = k_quad @ lay.water_jjt
-    np.multiply(att, np.float32(-0.5 / 1.1**2), out=att)  # Nyquist is pi rad/px
+    theta = np.einsum("nk,kp->np", k_lin, lay.water_feat)
+    att = np.einsum("nk,kp->np", k_quad, lay.water_jjt)
+    np.multiply(att, np.float32(-0.5 / 2.3**2), out=att)  # Nyquist is pi rad/px
     np.exp(att, out=att)
     amp32 = amp.astype(np.float32)
-    resolved = np.sqrt(np.square(amp32) @ np.square(att) / np.float32(np.sum(amp**2)))
+    resolved = np.sqrt(np.einsum("n,np->p", np.square(amp32), np.square(att)) / np.float32(np.sum(amp**2)))
     cos_sin = np.empty((2 * n, theta.shape[1]), np.float32)
     np.cos(theta, out=cos_sin[:n])
     np.sin(theta, out=cos_sin[n:])
@@ -785,7 +895,7 @@ def _wave_texture(waves: _Waves, lay: _Layout, t_s: float) -> np.ndarray:
     """Unit-std-ish water texture at time ``t_s`` seconds, (P,) float32."""
     wt = waves.omega * np.float32(t_s)
     weights = np.concatenate([waves.amp * np.cos(wt), waves.amp * np.sin(wt)]).astype(np.float32)
-    tex = weights @ waves.cos_sin  # cos(theta - omega t) = cos th cos wt + sin th sin wt
+    tex = np.einsum("n,np->p", weights, waves.cos_sin)  # cos(th - wt) = cos th cos wt + sin th sin wt
     gx, gy = lay.water_xy
     env = np.zeros_like(tex)
     for kk, ph, om in zip(waves.env_k, waves.env_phase, waves.env_omega):
@@ -793,22 +903,47 @@ def _wave_texture(waves: _Waves, lay: _Layout, t_s: float) -> np.ndarray:
     return tex * (1.0 + waves.env_depth * 0.7 * env)
 
 
-def _streaks(rng: np.random.Generator, lay: _Layout) -> np.ndarray:
-    """Unresolved far-field ripple: horizontally stretched noise, new every
-    frame (capillary ripples decorrelate within 1 s), unit std, (P,)."""
+_RIPPLE_TAU_S = 0.3  # s, correlation time of capillary ripples
+
+
+def _ripples(
+    rng: np.random.Generator, lay: _Layout, prev: np.ndarray | None, dt_s: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Ripple texture, both parts unit std, (P,): far-field streaks
+    (horizontally stretched: perspective squeezes the unresolved waves
+    vertically) and near-field fine chop (short horizontal dashes, a few px).
+
+    Capillary ripples decorrelate within ~0.3 s, so the underlying white field
+    is an AR(1) process over frames: practically new at 1 FPS, smooth at video
+    rates. Returns ``(streak, chop, white)``; pass ``white`` back as ``prev``.
+    """
     y0, y1, x0, x1 = lay.water_box
     white = rng.standard_normal((y1 - y0, x1 - x0), dtype=np.float32)
-    blurred = cv2.GaussianBlur(white, (0, 0), sigmaX=1.6, sigmaY=0.55)
-    return blurred.ravel()[lay.water_box_idx] * np.float32(1.0 / 0.2)  # ~1/sqrt(4 pi sx sy)
+    if prev is not None:
+        rho = math.exp(-dt_s / _RIPPLE_TAU_S)
+        white = prev * np.float32(rho) + white * np.float32(math.sqrt(1.0 - rho * rho))
+    streak = cv2.GaussianBlur(white, (0, 0), sigmaX=1.6, sigmaY=0.55).ravel()[lay.water_box_idx]
+    chop = cv2.GaussianBlur(white, (0, 0), sigmaX=0.75, sigmaY=0.35).ravel()[lay.water_box_idx]
+    # 1 / sqrt(4 pi sx sy): the std of blurred unit white noise
+    return (
+        streak * np.float32(math.sqrt(4.0 * math.pi * 1.6 * 0.55)),
+        chop * np.float32(math.sqrt(4.0 * math.pi * 0.75 * 0.35)),
+        white,
+    )
 
 
 def _water_static(rng: np.random.Generator, lay: _Layout, look: _Look) -> tuple[np.ndarray, np.ndarray]:
-    """Per-clip water base level (P,) and the far-field weight (P,) of the streaks."""
+    """Per-clip water base level (P,), levels, and the weight (0.5..1) of the
+    far-field streaks."""
     base = look.asphalt - look.contrast
     far = look.water_far * np.exp(-lay.water_far / look.water_far_len)
     wall_refl = rng.uniform(-5.0, 25.0) * np.exp(-lay.water_wall_dist / rng.uniform(3.0, 10.0))
     slow = rng.uniform(1.0, 6.0) * rng.standard_normal() * (lay.water_xy[0] / 8.0)  # across-channel gradient
-    return (base + far + wall_refl + slow).astype(np.float32), np.float32(rng.uniform(0.5, 1.0))
+    # Slicks and wind patches: large areas of calmer or rougher water that
+    # reflect a different part of the sky.
+    y0, y1, x0, x1 = lay.water_box
+    slicks = _smooth_noise(rng, (y1 - y0, x1 - x0), (4, 2)).ravel()[lay.water_box_idx] * rng.uniform(2.0, 12.0)
+    return (base + far + wall_refl + slow + slicks).astype(np.float32), np.float32(rng.uniform(0.5, 1.0))
 
 
 # --------------------------------------------------------------------------- clip
@@ -821,7 +956,8 @@ def procedural_harbour(
     geometry: HarbourGeometry | None = None,
     params: ProceduralParams | None = None,
     conditions: HarbourConditions | None = None,
-) -> np.ndarray:
+    return_occlusion: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Render one procedural harbour clip.
 
     Args:
@@ -836,7 +972,9 @@ def procedural_harbour(
     Returns:
         ``uint8`` array ``(T, H, W)`` of 8-bit levels (white = warm). Frame
         ``t`` of a longer clip equals frame ``t`` of a shorter one drawn from
-        the same generator state.
+        the same generator state. With ``return_occlusion`` also a bool
+        ``(H, W)`` mask of the near occluders drawn (pole, opaque wires,
+        railing: coverage above one half), which hide a person behind them.
     """
     if n_frames < 1:
         raise ValueError(f"n_frames must be >= 1, got {n_frames}")
@@ -852,35 +990,55 @@ def procedural_harbour(
     _draw_quay(rng, img, lay, geo, look)
     _draw_wall(rng, img, lay, look)
     img[: max(1, int(round(geo.top_bar_height)))] = look.top_bar
-    _draw_pole(rng, img, geo, look)
+    pole_cover = _draw_pole(rng, img, geo, look)
     a_ov, v_ov = _overlays(rng, geo, look)
     water_base, streak_w = _water_static(rng, lay, look)
-    waves = _sample_waves(rng, prm, lay, look)
+    waves = _sample_waves(rng, prm, lay)
 
     # Camera: vignetting and AGC jitter fold into one affine map per pixel.
     gain_map = (look.gain * (1.0 - look.vignetting * lay.vig_r2)).astype(np.float32)
     bias = np.float32(110.0 * (1.0 - look.gain) + look.offset)
-    static = (img * (1.0 - a_ov) + v_ov) * gain_map + bias
+    img.ravel()[lay.water_idx] = water_base  # so that the optics blur sees plausible water
+    img = img * (1.0 - a_ov) + v_ov
+    # Optics and bolometer smear every edge by about a pixel.
+    img = cv2.GaussianBlur(img, (0, 0), look.blur)
+    _surface_grain(rng, img, lay, look)
+    static = img * gain_map + bias
     idx = lay.water_idx
     a_w, v_w, g_w = a_ov.ravel()[idx], v_ov.ravel()[idx], gain_map.ravel()[idx]
-    streak_amp = look.water_tex * ((1.0 - waves.resolved) * streak_w + 0.2)
+    streak_amp = look.water_tex * (1.0 - waves.resolved) * streak_w
+    chop_amp = look.water_tex * waves.resolved * np.float32(0.7)
     tex0 = _wave_texture(waves, lay, 0.0)
     tex_scale = np.float32(look.water_tex / max(_near_std(tex0, lay), 1e-3))
 
     noise_seed = int(rng.integers(0, 2**63 - 1))
     out = np.empty((n_frames, h, w), np.uint8)
+    white = None
     for t in range(n_frames):
         # One child stream per frame keeps frame t independent of n_frames.
         frng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([noise_seed, t])))
         tex = tex0 if t == 0 else _wave_texture(waves, lay, t * prm.dt_s)
-        tex = tex * tex_scale + _streaks(frng, lay) * streak_amp
-        glint = look.glint * np.square(np.clip(tex * (1.0 / look.water_tex) - look.glint_thr, 0.0, 2.0))
+        streak, chop, white = _ripples(frng, lay, white, prm.dt_s)
+        tex = tex * tex_scale + streak * streak_amp + chop * chop_amp
+        glint = _glint(tex * (1.0 / look.water_tex), look)
         water = (water_base + tex + glint) * (1.0 - a_w) + v_w
-        frame = static + _sensor_noise(frng, (h, w), look.noise)
+        frame = static + _sensor_noise(frng, (h, w), look.noise, look.noise_corr)
         frame.ravel()[idx] += water * g_w + bias - static.ravel()[idx]
         np.clip(frame, 0.0, 255.0, out=frame)
         out[t] = frame.astype(np.uint8)
+    if return_occlusion:
+        return out, (pole_cover > 0.5) | (a_ov > 0.5)
     return out
+
+
+def _glint(z: np.ndarray, look: _Look) -> np.ndarray:
+    """Specular reflections of warm surroundings, levels: bright where the
+    facet slope ``z`` (texture in stds) is near ``glint_thr``, i.e. thin
+    crinkled lines along a contour of the slope field. The expected value is
+    removed so that the glints do not shift the water's mean level."""
+    w, s0 = look.glint_width, look.glint_thr
+    mean = w / math.sqrt(1.0 + w * w) * math.exp(-0.5 * s0 * s0 / (1.0 + w * w))
+    return look.glint * (np.exp(np.square((z - s0) * (1.0 / w)) * np.float32(-0.5)) - np.float32(mean))
 
 
 # 256 equiprobable quantiles of N(0, 1): indexing them with random bytes is a
@@ -889,14 +1047,22 @@ _GAUSS_LUT = np.array([statistics.NormalDist().inv_cdf((i + 0.5) / 256.0) for i 
 _GAUSS_LUT /= _GAUSS_LUT.std()
 
 
-def _sensor_noise(rng: np.random.Generator, shape: tuple[int, int], sigma: float) -> np.ndarray:
-    """Per-frame sensor noise (levels): white Gaussian of std ``sigma`` plus a
-    weak row pattern (bolometer read-out), float32 with +0.5 for rounding."""
+def _sensor_noise(rng: np.random.Generator, shape: tuple[int, int], sigma: float, corr_px: float) -> np.ndarray:
+    """Per-frame sensor noise, levels, float32 (with +0.5 for rounding).
+
+    Real LTD frames went through video compression, which leaves a noise floor
+    that is spatially correlated (its power falls ~10x from low to high
+    frequencies on flat asphalt): a Gaussian-blurred (``corr_px``) field of
+    std ``sigma``, a weaker white part, and a faint row pattern (bolometer
+    read-out)."""
     h, w = shape
     raw = np.frombuffer(rng.bytes(h * w + h), np.uint8)
-    lut = _GAUSS_LUT * np.float32(sigma)
-    noise = lut[raw[: h * w]].reshape(h, w)
-    noise += lut[raw[h * w :]].reshape(h, 1) * np.float32(0.3) + np.float32(0.5)
+    white = _GAUSS_LUT[raw[: h * w]].reshape(h, w)
+    noise = cv2.GaussianBlur(white, (0, 0), corr_px)
+    # corr * c1 + white * c2: c1 gives the blurred part std sigma, c2 the white part 0.35 sigma
+    noise *= np.float32(sigma * 2.0 * math.sqrt(math.pi) * corr_px)
+    noise += white * np.float32(0.35 * sigma)
+    noise += _GAUSS_LUT[raw[h * w :]].reshape(h, 1) * np.float32(0.2 * sigma) + np.float32(0.5)
     return noise
 
 
@@ -953,10 +1119,12 @@ class ProceduralHarbourSource:
         t = self.n_frames if n_frames is None else int(n_frames)
         rng = self.rng(index)
         cond = sample_conditions(rng)
-        frames = procedural_harbour(rng, self.frame_size, t, self.geometry, self.params, cond)
+        frames, occlusion = procedural_harbour(rng, self.frame_size, t, self.geometry, self.params, cond,
+                                               return_occlusion=True)
         return BackgroundClip(
             frames=frames,
             clip_id=f"procedural/{self.seed}/{index}",
             air_temperature_c=round(cond.air_temperature_c, 1),
             timestamp=cond.timestamp,
+            occlusion=occlusion,
         )

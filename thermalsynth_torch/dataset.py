@@ -1,0 +1,203 @@
+"""ThermalSynthDataset: fall / no-fall clips rendered on the fly (paper 3.2-3.5, 4.3).
+
+Each sample is rendered when a worker asks for it: an ``anny`` body with a
+sampled phenotype and clothing, posed along a procedural motion at ``T``
+timestamps, rasterised by the worker's own pyrender context (region of
+interest only), shaded by the Stefan-Boltzmann shader with part-based
+emissivity and temperature, blurred, noised, JPEG-compressed, screen-composited
+onto a background clip, and the water polygon warped to ``T x 185 x 115``.
+
+Seeding. Sample ``i`` of a split is a pure function of (config, seed, split, i):
+its generator is ``numpy.random.default_rng([seed, split_id, i])``. A worker
+``w`` of ``W`` in DDP rank ``r`` of ``R`` takes the indices whose block
+``i // block`` is congruent to ``r * W + w`` modulo ``R * W``: workers and
+ranks never repeat each other, their union is the same set whatever ``W`` and
+``R`` are, and with ``block`` equal to the DataLoader's batch size the batches
+even arrive in the same order for any number of workers. Splits ``train``,
+``val`` and ``test`` are separate seed domains; ``set_epoch(e)`` moves the
+training stream to fresh indices.
+
+Labels come from the geometry, not from the motion's name: a clip is a fall
+(1) when in some frame the body's centre of mass has left the quay (beyond
+the edge, below the quay level) *and* at least ``dataset.min_visible_px``
+person pixels are visible inside the warped water region. A fall motion whose
+clip does not qualify is redrawn (same sample generator, bounded tries); a
+no-fall motion is 0. See docs/dataset.md.
+
+Skipped work (each equal to the full path): no rendering, shading or JPEG when
+no person projects into the water polygon's box; rendering and
+post-processing on the person's ROI only; background clips cached per worker.
+"""
+from __future__ import annotations
+
+import collections
+import dataclasses
+import math
+import os
+from typing import Any, Iterator
+
+import numpy as np
+import torch
+from torch.utils.data import IterableDataset, get_worker_info
+
+from .backgrounds import make_background_source
+from .config import Config, ConfigError, load_config
+from .postprocess import ForegroundPipeline
+from .roi import Box, JPEG_ALIGN, align_box
+from .scene import HarbourScene
+from .shader import MATERIAL_EMISSIVITY, ThermalShader
+from .warp import water_homography
+
+SPLITS = {"train": 0, "val": 1, "test": 2}
+SKIN_PARTS = ("head", "hand")
+
+
+def _dist_rank_world() -> tuple[int, int]:
+    if torch.distributed.is_available() and torch.distributed.is_initialized():
+        return torch.distributed.get_rank(), torch.distributed.get_world_size()
+    return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
+
+
+def shard_indices(start: int, stop: int, shard: int, n_shards: int, block: int = 1) -> Iterator[int]:
+    """Indices in ``[start, stop)`` whose block ``(i - start) // block`` is
+    ``shard`` modulo ``n_shards``, in increasing order."""
+    if not 0 <= shard < n_shards or block < 1:
+        raise ValueError(f"bad shard {shard} of {n_shards} (block {block})")
+    b = shard
+    while True:
+        lo = start + b * block
+        if lo >= stop:
+            return
+        yield from range(lo, min(lo + block, stop))
+        b += n_shards
+
+
+@dataclasses.dataclass
+class _Worker:
+    """Per-process state, built lazily inside the worker (never pickled)."""
+
+    scene: HarbourScene
+    source: Any
+    body: Any
+    shader: ThermalShader
+    pipeline: ForegroundPipeline
+    homography: np.ndarray
+    bg_cache: collections.OrderedDict
+    pid: int
+
+
+class ThermalSynthDataset(IterableDataset):
+    """Streams ``(clip, label)``: ``clip`` float32 ``[T, H_out, W_out]`` in [0, 1]
+    (``[3, 185, 115]`` by default), ``label`` int64 (0 no fall, 1 fall).
+
+    Args:
+        config: a :class:`~thermalsynth_torch.config.Config`, a YAML path, or None
+            for the defaults.
+        split: ``"train"``, ``"val"`` or ``"test"`` (separate seed domains).
+        num_samples: samples per pass (default ``dataset.epoch_size``).
+        return_meta: also yield a dict (masks, box, motion kind, body
+            parameters, background id, seed).
+        block: contiguous indices per worker turn (use the batch size to get
+            the same batch order for any number of workers).
+        epoch: epoch of the training stream (see :meth:`set_epoch`).
+    """
+
+    def __init__(self, config: Config | str | None = None, split: str = "train", num_samples: int | None = None,
+                 return_meta: bool = False, block: int = 1, epoch: int = 0) -> None:
+        super().__init__()
+        if not isinstance(config, Config):
+            config = load_config(config)
+        if split not in SPLITS:
+            raise ConfigError(f"split: {split!r} is not one of {', '.join(SPLITS)}")
+        if num_samples is not None and num_samples < 0:
+            raise ConfigError(f"num_samples: expected >= 0, got {num_samples}")
+        if block < 1:
+            raise ConfigError(f"block: expected >= 1, got {block}")
+        _validate_kinds(config)
+        self.config = config
+        self.split = split
+        self.num_samples = config.dataset.epoch_size if num_samples is None else num_samples
+        self.return_meta = return_meta
+        self.block = block
+        self.epoch = epoch
+        self._state: _Worker | None = None
+
+    # ------------------------------------------------------------------ stream
+
+    def set_epoch(self, epoch: int) -> None:
+        """Use the indices of ``epoch`` (training split: fresh samples per epoch)."""
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return self.num_samples
+
+    def _index_range(self) -> tuple[int, int]:
+        start = self.epoch * self.num_samples if self.split == "train" else 0
+        return start, start + self.num_samples
+
+    def __iter__(self):
+        info = get_worker_info()
+        wid, nw = (info.id, info.num_workers) if info is not None else (0, 1)
+        rank, world = _dist_rank_world()
+        start, stop = self._index_range()
+        for i in shard_indices(start, stop, rank * nw + wid, world * nw, self.block):
+            yield self.sample(i)
+
+    def __getstate__(self):
+        # The per-worker state (GL context, body model, caches) never travels.
+        d = dict(self.__dict__)
+        d["_state"] = None
+        return d
+
+    # ------------------------------------------------------------------ one sample
+
+    def _worker(self) -> _Worker:
+        if self._state is None or self._state.pid != os.getpid():
+            from .people import BodyModel
+
+            cfg = self.config
+            scene = HarbourScene.from_config(cfg)
+            self._state = _Worker(
+                scene=scene,
+                source=make_background_source(cfg),
+                body=BodyModel(),
+                shader=ThermalShader.from_config(cfg.shader),
+                pipeline=ForegroundPipeline.from_config(cfg.postprocess),
+                homography=water_homography(cfg.warp.polygon, cfg.warp.height, cfg.warp.width),
+                bg_cache=collections.OrderedDict(),
+                pid=os.getpid(),
+            )
+        return self._state
+
+    def sample_seed(self, index: int) -> list[int]:
+        """The entropy of sample ``index``: ``[seed, split_id, index]``."""
+        return [self.config.seed, SPLITS[self.split], int(index)]
+
+    def sample(self, index: int):
+        """Sample ``index`` of this split (pure function of config, seed, split, index)."""
+        from .sample import render_sample
+
+        st = self._worker()
+        rng = np.random.default_rng(self.sample_seed(index))
+        clip, label, meta = render_sample(self.config, st, rng, seed=index)
+        clip_t = torch.from_numpy(clip)
+        label_t = torch.tensor(label, dtype=torch.int64)
+        if self.return_meta:
+            meta["seed"] = self.sample_seed(index)
+            meta["index"] = int(index)
+            return clip_t, label_t, meta
+        return clip_t, label_t
+
+
+def _validate_kinds(cfg: Config) -> None:
+    from .motion import FALL_KINDS, NO_FALL_KINDS
+
+    for key, kinds, known in (("motion.fall_kinds", cfg.motion.fall_kinds, FALL_KINDS),
+                              ("motion.no_fall_kinds", cfg.motion.no_fall_kinds, NO_FALL_KINDS)):
+        for k in kinds:
+            if k not in known:
+                raise ConfigError(f"{key}: unknown motion kind {k!r}; known: {', '.join(known)}")
+    if cfg.motion.fall_ratio > 0 and not cfg.motion.fall_kinds:
+        raise ConfigError("motion.fall_kinds: empty, but motion.fall_ratio > 0")
+    if cfg.motion.fall_ratio < 1 and cfg.motion.empty_ratio < 1 and not cfg.motion.no_fall_kinds:
+        raise ConfigError("motion.no_fall_kinds: empty, but no-fall clips with people are requested")

@@ -1,0 +1,247 @@
+"""One sample, end to end: motion -> bodies -> render -> shade -> post-process -> warp.
+
+:func:`render_sample` is what a dataset worker runs per sample. It takes the
+worker's state (scene, background source, body model, shader, pipeline) and
+the sample's own generator, so that a sample is a pure function of its seed.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+
+from .roi import JPEG_ALIGN, Box, align_box
+from .shader import MATERIAL_EMISSIVITY
+
+PAPER_EMISSIVITY = MATERIAL_EMISSIVITY["paper_uniform"]
+PAPER_TEMPERATURE_K = 300.5
+ROI_MARGIN_PX = 4
+
+
+class FallNotVisibleError(RuntimeError):
+    """A fall sample that stayed invisible in the water region after every retry."""
+
+
+@dataclasses.dataclass
+class Person:
+    """What one person contributes to a clip."""
+
+    kind: str
+    phenotype: Any
+    motion: Any
+    lod: str
+    vertices_world: list[np.ndarray]  # T x (V, 3)
+    faces: np.ndarray
+    face_part: np.ndarray
+
+
+# ------------------------------------------------------------------ appearance
+
+
+def sample_clothing(rng: np.random.Generator, n_parts: int, parts: tuple[str, ...]) -> np.ndarray:
+    """Albedo RGB in [0, 1] per body part: skin tones on head and hands,
+    one colour for the top (torso and arms), one for the trousers, dark shoes."""
+    skin = np.array([0.87, 0.68, 0.56]) * rng.uniform(0.35, 1.0) + rng.uniform(-0.03, 0.03, 3)
+    top = rng.uniform(0.0, 1.0, 3) ** rng.uniform(0.7, 2.0)
+    bottom = rng.uniform(0.0, 0.7, 3) ** rng.uniform(0.7, 2.0)
+    shoes = np.full(3, rng.uniform(0.02, 0.4))
+    by_name = {"head": skin, "hand": skin, "torso": top, "upper_arm": top,
+               "lower_arm": top if rng.uniform() < 0.7 else skin,  # long or short sleeves
+               "upper_leg": bottom, "lower_leg": bottom if rng.uniform() < 0.85 else skin, "foot": shoes}
+    out = np.zeros((n_parts, 3), np.float32)
+    for i, name in enumerate(parts):
+        out[i] = np.clip(by_name.get(name, top), 0.0, 1.0)
+    return out
+
+
+def thermal_maps(cfg, rng: np.random.Generator, part: np.ndarray, parts: tuple[str, ...]):
+    """Per-pixel emissivity and temperature (kelvin) from the rendered part ids.
+
+    ``paper`` preset: the uniform 0.972 / 300.5 K of the paper. ``part_based``:
+    bare skin at ``people.skin_temperature_k`` with the Table 1 skin emissivity,
+    clothing cooler, with a sampled textile emissivity.
+    """
+    pc = cfg.people
+    if pc.preset == "paper":
+        return np.full(part.shape, PAPER_EMISSIVITY, np.float32), np.full(part.shape, PAPER_TEMPERATURE_K, np.float32)
+    skin_ids = [i for i, n in enumerate(parts) if n in ("head", "hand")]
+    cloth_t = rng.uniform(*pc.clothing_temperature_k)
+    cloth_e = rng.uniform(*pc.clothing_emissivity)
+    skin = np.isin(part, skin_ids)
+    eps = np.where(skin, pc.skin_emissivity, cloth_e).astype(np.float32)
+    temp = np.where(skin, pc.skin_temperature_k, cloth_t).astype(np.float32)
+    return eps, temp
+
+
+# ------------------------------------------------------------------ geometry
+
+
+def _transform(m: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return (v @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
+
+
+def _projected_height_px(camera, m: np.ndarray, height_m: float) -> float:
+    pts = np.array([[0, 0, 0], [0, 0, height_m]], np.float64)
+    uv, z = camera.project(_transform(m, pts))
+    if not np.isfinite(uv).all():
+        return 0.0
+    return float(np.linalg.norm(uv[1] - uv[0]))
+
+
+def union_box(boxes: list[Box | None]) -> Box | None:
+    b = [x for x in boxes if x is not None]
+    if not b:
+        return None
+    return Box(min(x.y0 for x in b), max(x.y1 for x in b), min(x.x0 for x in b), max(x.x1 for x in b))
+
+
+def _intersects(a: Box, b: Box) -> bool:
+    return a.y0 < b.y1 and b.y0 < a.y1 and a.x0 < b.x1 and b.x0 < a.x1
+
+
+def water_box(scene) -> Box:
+    p = scene.water_polygon
+    h, w = scene.frame_size
+    return Box(max(int(np.floor(p[:, 1].min())), 0), min(int(np.ceil(p[:, 1].max())) + 1, h),
+               max(int(np.floor(p[:, 0].min())), 0), min(int(np.ceil(p[:, 0].max())) + 1, w))
+
+
+# ------------------------------------------------------------------ the sample
+
+
+def _draw_person(cfg, st, rng: np.random.Generator, kind: str) -> Person:
+    from .motion import MotionParams, sample_motion
+    from .people import choose_lod, sample_phenotype
+
+    mc = cfg.motion
+    phen = sample_phenotype(rng)
+    params = MotionParams(frame_interval_s=mc.frame_interval_s, drop_m=cfg.scene.drop_m,
+                          quay_y_range=tuple(cfg.scene.quay_y_range))
+    motion = sample_motion(kind, rng, params, cfg.clip.n_frames, phen.height_m)
+    if cfg.people.lod == "auto":
+        px = max(_projected_height_px(st.scene.camera, m, phen.height_m) for m in motion.body_to_world)
+        lod = choose_lod(px)
+    else:
+        lod = cfg.people.lod
+    meshes = st.body.posed_meshes(phen, list(motion.poses), lod)
+    verts = [_transform(m, bm.vertices) for m, bm in zip(motion.body_to_world, meshes)]
+    return Person(kind, phen, motion, lod, verts, meshes[0].faces, meshes[0].face_part)
+
+
+def _render_person(cfg, st, person: Person, albedo_parts: np.ndarray, box: Box):
+    """Render every frame of ``person`` in ``box``; full-frame arrays out."""
+    from .render import RenderMesh, get_worker_renderer
+
+    rend = get_worker_renderer()
+    scene = st.scene
+    h, w = scene.frame_size
+    t = len(person.vertices_world)
+    albedo = np.zeros((t, 3, h, w), np.float32)
+    part = np.full((t, h, w), -1, np.int16)
+    mask = np.zeros((t, h, w), np.float32)
+    occ_meshes = [RenderMesh(m.vertices, m.faces, np.zeros((len(m.faces), 3), np.float32),
+                             np.full(len(m.faces), m.label, np.int16)) for m in scene.meshes]
+    face_albedo = albedo_parts[person.face_part.astype(np.int64)]
+    r, c = box.slices()
+    for i, v in enumerate(person.vertices_world):
+        mesh = RenderMesh(v, person.faces, face_albedo, person.face_part.astype(np.int16))
+        lay = rend.render_layers(scene.camera, [mesh], occ_meshes, roi=box)
+        albedo[i][:, r, c] = lay.albedo
+        part[i][r, c] = lay.part
+        mask[i][r, c] = lay.mask
+    return albedo, part, mask
+
+
+def _background(st, cfg, index: int):
+    cache = st.bg_cache
+    if index in cache:
+        cache.move_to_end(index)
+        return cache[index]
+    clip = st.source.clip(index, cfg.clip.n_frames)
+    if cfg.dataset.background_cache > 0:
+        cache[index] = clip
+        while len(cache) > cfg.dataset.background_cache:
+            cache.popitem(last=False)
+    return clip
+
+
+def _warp_frames(frames: np.ndarray, st, cfg) -> np.ndarray:
+    size = (cfg.warp.width, cfg.warp.height)
+    return np.stack([cv2.warpPerspective(f, st.homography, size, flags=cv2.INTER_LINEAR,
+                                         borderMode=cv2.BORDER_CONSTANT, borderValue=0) for f in frames])
+
+
+def render_sample(cfg, st, rng: np.random.Generator, seed: int):
+    """One clip: ``(clip float32 (T, H_out, W_out) in [0, 1], label, meta)``."""
+    from .motion import has_left_quay
+    from .people import PARTS
+
+    mc = cfg.motion
+    want_fall = bool(rng.uniform() < mc.fall_ratio)
+    bg_index = int(rng.integers(len(st.source)))
+    bg = _background(st, cfg, bg_index)
+    frames = bg.frames.astype(np.float32)
+    t, h, w = frames.shape
+    occlusion = st.scene.occlusion_mask if bg.occlusion is None else (bg.occlusion | st.scene.occlusion_mask)
+    wbox = water_box(st.scene)
+
+    person = None
+    mask = np.zeros((t, h, w), np.float32)
+    fg = None
+    label = 0
+    tries = 0
+    while True:
+        tries += 1
+        if want_fall:
+            kind = str(rng.choice(mc.fall_kinds))
+        elif rng.uniform() < mc.empty_ratio or not mc.no_fall_kinds:
+            kind = "empty"
+        else:
+            kind = str(rng.choice(mc.no_fall_kinds))
+        if kind == "empty":
+            break
+        person = _draw_person(cfg, st, rng, kind)
+        from .render import projected_box
+
+        box = union_box([projected_box(st.scene.camera, v, (h, w), ROI_MARGIN_PX) for v in person.vertices_world])
+        visible_px = 0
+        if box is not None and _intersects(box, wbox):
+            box = align_box(box, (h, w), JPEG_ALIGN)
+            albedo_parts = sample_clothing(rng, len(PARTS), PARTS)
+            albedo, part, mask = _render_person(cfg, st, person, albedo_parts, box)
+            mask *= ~occlusion
+            part[mask == 0] = -1
+            visible_px = int(max((_warp_frames(mask, st, cfg) > 0.5).sum(axis=(1, 2))))
+        else:
+            mask = np.zeros((t, h, w), np.float32)
+        left = bool(has_left_quay(person.motion))
+        label = int(left and visible_px >= cfg.dataset.min_visible_px)
+        if not want_fall or label == 1:
+            break
+        if tries >= cfg.dataset.max_resample:
+            raise RuntimeError(
+                f"no visible fall after {tries} tries (dataset.max_resample): check warp.polygon against "
+                f"scene.quay_y_range and the camera"
+            )
+    if mask.any():
+        eps, temp = thermal_maps(cfg, rng, part, PARTS)
+        p = st.shader(torch.from_numpy(albedo), torch.from_numpy(eps), torch.from_numpy(temp))
+        fg_t = p * torch.from_numpy(mask)
+        comp = st.pipeline(fg_t[None], torch.from_numpy(mask)[None], torch.from_numpy(frames)[None], seed=seed)[0]
+        comp_np = comp.numpy()
+    else:
+        comp_np = frames  # nothing of a person in view: the background as it is
+    clip = np.clip(_warp_frames(comp_np, st, cfg), 0.0, 255.0) / 255.0
+    meta = {"label": label, "kind": "empty" if person is None else person.kind, "background_id": bg.clip_id,
+            "mask": mask, "box": None, "tries": tries}
+    if person is not None:
+        meta["body"] = dataclasses.asdict(person.phenotype) if dataclasses.is_dataclass(person.phenotype) else {}
+        meta["lod"] = person.lod
+        meta["events"] = dict(getattr(person.motion, "events", {}) or {})
+        nz = np.nonzero(mask.any(axis=0))
+        if len(nz[0]):
+            meta["box"] = (int(nz[0].min()), int(nz[0].max()) + 1, int(nz[1].min()), int(nz[1].max()) + 1)
+    return clip.astype(np.float32), label, meta
