@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import collections
 import dataclasses
-import math
 import os
 from typing import Any, Iterator
 
@@ -43,7 +42,6 @@ from torch.utils.data import IterableDataset, get_worker_info
 from .backgrounds import make_background_source
 from .config import Config, ConfigError, load_config
 from .postprocess import ForegroundPipeline
-from .roi import Box, JPEG_ALIGN, align_box
 from .scene import HarbourScene
 from .shader import MATERIAL_EMISSIVITY, ThermalShader
 from .warp import water_homography
@@ -83,6 +81,7 @@ class _Worker:
     pipeline: ForegroundPipeline
     homography: np.ndarray
     bg_cache: collections.OrderedDict
+    occluders: list
     pid: int
 
 
@@ -154,6 +153,7 @@ class ThermalSynthDataset(IterableDataset):
     def _worker(self) -> _Worker:
         if self._state is None or self._state.pid != os.getpid():
             from .people import BodyModel
+            from .sample import occluder_meshes
 
             cfg = self.config
             scene = HarbourScene.from_config(cfg)
@@ -165,6 +165,7 @@ class ThermalSynthDataset(IterableDataset):
                 pipeline=ForegroundPipeline.from_config(cfg.postprocess),
                 homography=water_homography(cfg.warp.polygon, cfg.warp.height, cfg.warp.width),
                 bg_cache=collections.OrderedDict(),
+                occluders=occluder_meshes(scene),
                 pid=os.getpid(),
             )
         return self._state

@@ -7,6 +7,7 @@ the sample's own generator, so that a sample is a pure function of its seed.
 from __future__ import annotations
 
 import dataclasses
+import time
 from typing import Any
 
 import cv2
@@ -131,24 +132,29 @@ def _draw_person(cfg, st, rng: np.random.Generator, kind: str) -> Person:
     return Person(kind, phen, motion, lod, verts, meshes[0].faces, meshes[0].face_part)
 
 
-def _render_person(cfg, st, person: Person, albedo_parts: np.ndarray, box: Box):
+def occluder_meshes(scene) -> list:
+    """The scene's static occluders as render meshes (built once per worker)."""
+    from .render import RenderMesh
+
+    return [RenderMesh.solid(m.vertices, m.faces, (0.0, 0.0, 0.0), m.label, m.name) for m in scene.meshes]
+
+
+def _render_person(st, person: Person, albedo_parts: np.ndarray, box: Box):
     """Render every frame of ``person`` in ``box``; full-frame arrays out."""
     from .render import RenderMesh, get_worker_renderer
 
     rend = get_worker_renderer()
-    scene = st.scene
-    h, w = scene.frame_size
+    h, w = st.scene.frame_size
     t = len(person.vertices_world)
     albedo = np.zeros((t, 3, h, w), np.float32)
     part = np.full((t, h, w), -1, np.int16)
     mask = np.zeros((t, h, w), np.float32)
-    occ_meshes = [RenderMesh(m.vertices, m.faces, np.zeros((len(m.faces), 3), np.float32),
-                             np.full(len(m.faces), m.label, np.int16)) for m in scene.meshes]
     face_albedo = albedo_parts[person.face_part.astype(np.int64)]
+    labels = person.face_part.astype(np.int16)
     r, c = box.slices()
     for i, v in enumerate(person.vertices_world):
-        mesh = RenderMesh(v, person.faces, face_albedo, person.face_part.astype(np.int16))
-        lay = rend.render_layers(scene.camera, [mesh], occ_meshes, roi=box)
+        mesh = RenderMesh(v, person.faces, face_albedo, labels, name=f"person frame {i}")
+        lay = rend.render_layers(st.scene.camera, [mesh], st.occluders, roi=box)
         albedo[i][:, r, c] = lay.albedo
         part[i][r, c] = lay.part
         mask[i][r, c] = lay.mask
@@ -174,11 +180,51 @@ def _warp_frames(frames: np.ndarray, st, cfg) -> np.ndarray:
                                          borderMode=cv2.BORDER_CONSTANT, borderValue=0) for f in frames])
 
 
-def render_sample(cfg, st, rng: np.random.Generator, seed: int):
-    """One clip: ``(clip float32 (T, H_out, W_out) in [0, 1], label, meta)``."""
-    from .motion import has_left_quay
-    from .people import PARTS
+class _Timer:
+    """Accumulates wall time per stage, milliseconds (the sample's ``timings_ms``)."""
 
+    def __init__(self) -> None:
+        self.ms: dict[str, float] = {}
+        self._t = time.perf_counter()
+
+    def lap(self, stage: str) -> None:
+        now = time.perf_counter()
+        self.ms[stage] = self.ms.get(stage, 0.0) + (now - self._t) * 1e3
+        self._t = now
+
+
+def _draw_kind(rng: np.random.Generator, mc, want_fall: bool) -> str:
+    if want_fall:
+        return str(rng.choice(mc.fall_kinds))
+    if rng.uniform() < mc.empty_ratio or not mc.no_fall_kinds:
+        return "empty"
+    return str(rng.choice(mc.no_fall_kinds))
+
+
+def person_geometry(person: Person) -> dict:
+    """Mesh-based geometry per frame: ``com_world`` (T, 3) (vertex mean, metres),
+    ``min_z`` (lowest vertex, metres) and ``left_quay`` (some frame's centre of
+    mass beyond the edge, X < 0, and below the quay level, Z < 0)."""
+    com = np.stack([v.mean(axis=0) for v in person.vertices_world]).astype(np.float64)
+    min_z = float(min(v[:, 2].min() for v in person.vertices_world))
+    left = bool(((com[:, 0] < 0.0) & (com[:, 2] < 0.0)).any())
+    return {"com_world": com, "min_z": min_z, "left_quay": left}
+
+
+def render_sample(cfg, st, rng: np.random.Generator, seed: int, keep_full: bool = False):
+    """One clip: ``(clip float32 (T, H_out, W_out) in [0, 1], label, meta)``;
+    with ``keep_full`` also the full composite frames (T, H, W), 8-bit levels.
+
+    Label rule: 1 when the person's mesh centre of mass has left the quay in
+    some frame (:func:`person_geometry`) and at least ``dataset.min_visible_px``
+    person pixels fall inside the warped water region in some frame; else 0.
+    A fall draw that misses either is redrawn, at most ``dataset.max_resample``
+    times, from the same generator.
+    """
+    from .people import PARTS
+    from .render import projected_box
+
+    timer = _Timer()
     mc = cfg.motion
     want_fall = bool(rng.uniform() < mc.fall_ratio)
     bg_index = int(rng.integers(len(st.source)))
@@ -187,61 +233,65 @@ def render_sample(cfg, st, rng: np.random.Generator, seed: int):
     t, h, w = frames.shape
     occlusion = st.scene.occlusion_mask if bg.occlusion is None else (bg.occlusion | st.scene.occlusion_mask)
     wbox = water_box(st.scene)
+    timer.lap("background")
 
-    person = None
-    mask = np.zeros((t, h, w), np.float32)
-    fg = None
-    label = 0
-    tries = 0
+    person, geom, mask, box = None, None, None, None
+    label, visible_px, tries = 0, 0, 0
     while True:
         tries += 1
-        if want_fall:
-            kind = str(rng.choice(mc.fall_kinds))
-        elif rng.uniform() < mc.empty_ratio or not mc.no_fall_kinds:
-            kind = "empty"
-        else:
-            kind = str(rng.choice(mc.no_fall_kinds))
+        kind = _draw_kind(rng, mc, want_fall)
         if kind == "empty":
+            person = None
             break
         person = _draw_person(cfg, st, rng, kind)
-        from .render import projected_box
-
+        geom = person_geometry(person)
+        timer.lap("motion_and_body")
         box = union_box([projected_box(st.scene.camera, v, (h, w), ROI_MARGIN_PX) for v in person.vertices_world])
-        visible_px = 0
+        mask, visible_px = None, 0
         if box is not None and _intersects(box, wbox):
             box = align_box(box, (h, w), JPEG_ALIGN)
             albedo_parts = sample_clothing(rng, len(PARTS), PARTS)
-            albedo, part, mask = _render_person(cfg, st, person, albedo_parts, box)
+            albedo, part, mask = _render_person(st, person, albedo_parts, box)
             mask *= ~occlusion
             part[mask == 0] = -1
-            visible_px = int(max((_warp_frames(mask, st, cfg) > 0.5).sum(axis=(1, 2))))
-        else:
-            mask = np.zeros((t, h, w), np.float32)
-        left = bool(has_left_quay(person.motion))
-        label = int(left and visible_px >= cfg.dataset.min_visible_px)
+            visible_px = int((_warp_frames(mask, st, cfg) > 0.5).sum(axis=(1, 2)).max())
+            timer.lap("render")
+        label = int(geom["left_quay"] and visible_px >= cfg.dataset.min_visible_px)
         if not want_fall or label == 1:
             break
         if tries >= cfg.dataset.max_resample:
-            raise RuntimeError(
-                f"no visible fall after {tries} tries (dataset.max_resample): check warp.polygon against "
-                f"scene.quay_y_range and the camera"
+            raise FallNotVisibleError(
+                f"no visible fall after {tries} draws (dataset.max_resample): check warp.polygon against "
+                "scene.quay_y_range and the camera"
             )
-    if mask.any():
+    if mask is not None and mask.any():
         eps, temp = thermal_maps(cfg, rng, part, PARTS)
-        p = st.shader(torch.from_numpy(albedo), torch.from_numpy(eps), torch.from_numpy(temp))
-        fg_t = p * torch.from_numpy(mask)
-        comp = st.pipeline(fg_t[None], torch.from_numpy(mask)[None], torch.from_numpy(frames)[None], seed=seed)[0]
+        r, c = box.slices()
+        # Shade the ROI only: outside it the foreground is black by definition.
+        p = torch.zeros((t, h, w), dtype=torch.float32)
+        p[:, r, c] = st.shader(torch.from_numpy(np.ascontiguousarray(albedo[:, :, r, c])),
+                               torch.from_numpy(np.ascontiguousarray(eps[:, r, c])),
+                               torch.from_numpy(np.ascontiguousarray(temp[:, r, c])))
+        mask_t = torch.from_numpy(mask)
+        timer.lap("shade")
+        comp = st.pipeline((p * mask_t)[None], mask_t[None], torch.from_numpy(frames)[None], seed=seed)[0]
         comp_np = comp.numpy()
+        timer.lap("postprocess")
     else:
         comp_np = frames  # nothing of a person in view: the background as it is
-    clip = np.clip(_warp_frames(comp_np, st, cfg), 0.0, 255.0) / 255.0
+        mask = np.zeros((t, h, w), np.float32)
+    clip = np.clip(_warp_frames(comp_np, st, cfg), 0.0, 255.0) * np.float32(1.0 / 255.0)
+    timer.lap("warp")
     meta = {"label": label, "kind": "empty" if person is None else person.kind, "background_id": bg.clip_id,
-            "mask": mask, "box": None, "tries": tries}
+            "mask": mask, "box": None, "tries": tries, "visible_px": visible_px, "person_geometry": geom,
+            "timings_ms": timer.ms}
     if person is not None:
-        meta["body"] = dataclasses.asdict(person.phenotype) if dataclasses.is_dataclass(person.phenotype) else {}
+        meta["body"] = dataclasses.asdict(person.phenotype)
         meta["lod"] = person.lod
         meta["events"] = dict(getattr(person.motion, "events", {}) or {})
         nz = np.nonzero(mask.any(axis=0))
         if len(nz[0]):
             meta["box"] = (int(nz[0].min()), int(nz[0].max()) + 1, int(nz[1].min()), int(nz[1].max()) + 1)
+    if keep_full:
+        return clip.astype(np.float32), label, meta, comp_np
     return clip.astype(np.float32), label, meta

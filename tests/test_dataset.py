@@ -1,0 +1,140 @@
+"""ThermalSynthDataset: determinism, sharding, labels against geometry, bad configs."""
+import os
+
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+import numpy as np
+import pytest
+import torch
+from torch.utils.data import DataLoader
+
+from thermalsynth_torch import ConfigError, load_config
+from thermalsynth_torch.dataset import ThermalSynthDataset, shard_indices
+
+
+@pytest.fixture(scope="module")
+def ds():
+    return ThermalSynthDataset(load_config(None, ["background.n_clips=8"]), num_samples=24, return_meta=True)
+
+
+def test_shard_indices_partition_for_any_worker_count():
+    for n_shards in (1, 2, 3, 5):
+        for block in (1, 4):
+            parts = [list(shard_indices(10, 47, s, n_shards, block)) for s in range(n_shards)]
+            flat = sorted(i for p in parts for i in p)
+            assert flat == list(range(10, 47))
+    # block = batch size: worker w gets whole batches w, w + W, ...
+    assert list(shard_indices(0, 16, 1, 2, 4)) == [4, 5, 6, 7, 12, 13, 14, 15]
+
+
+def test_sample_shapes_types_and_meta(ds):
+    x, y, meta = ds.sample(0)
+    assert x.dtype == torch.float32 and tuple(x.shape) == (3, 185, 115)
+    assert y.dtype == torch.int64 and int(y) in (0, 1)
+    assert 0.0 <= float(x.min()) and float(x.max()) <= 1.0
+    for key in ("mask", "box", "kind", "background_id", "seed", "index", "label"):
+        assert key in meta
+    assert meta["mask"].shape == (3, 288, 384)
+
+
+def test_same_seed_same_bytes_and_new_instance(ds):
+    fresh = ThermalSynthDataset(ds.config, num_samples=24, return_meta=True)
+    clips = []
+    for i in range(6):
+        a, b, c = ds.sample(i), ds.sample(i), fresh.sample(i)
+        assert torch.equal(a[0], b[0]) and torch.equal(a[0], c[0]) and int(a[1]) == int(c[1])
+        assert np.array_equal(a[2]["mask"], c[2]["mask"])
+        clips.append(a[0])
+    # Different indices give different clips (two may share a background and both show no one).
+    distinct = {c.numpy().tobytes() for c in clips}
+    assert len(distinct) >= 5
+
+
+def test_splits_and_epochs_are_separate_seed_domains(ds):
+    val = ThermalSynthDataset(ds.config, split="val", num_samples=24)
+    assert ds.sample_seed(3) != val.sample_seed(3)
+    assert not torch.equal(val.sample(3)[0], ds.sample(3)[0])
+    e0 = ThermalSynthDataset(ds.config, num_samples=10)
+    e1 = ThermalSynthDataset(ds.config, num_samples=10, epoch=1)
+    assert e0._index_range() == (0, 10) and e1._index_range() == (10, 20)
+    assert val._index_range() == (0, 24)  # validation never moves with the epoch
+
+
+def test_workers_disjoint_and_identical_to_single_process(ds):
+    n = 8
+    base = ThermalSynthDataset(ds.config, num_samples=n, return_meta=True)
+    single = {m["index"]: (x, y) for x, y, m in base}
+    assert sorted(single) == list(range(n))
+    dl = DataLoader(ThermalSynthDataset(ds.config, num_samples=n, return_meta=True), batch_size=None,
+                    num_workers=2)
+    seen = {}
+    for x, y, m in dl:
+        assert m["index"] not in seen  # no worker repeats another
+        seen[m["index"]] = (x, y)
+    assert sorted(seen) == list(range(n))
+    for i in range(n):
+        assert torch.equal(seen[i][0], single[i][0]) and int(seen[i][1]) == int(single[i][1])
+
+
+def test_batch_order_independent_of_worker_count(ds):
+    def batches(workers):
+        d = ThermalSynthDataset(ds.config, num_samples=8, block=4)
+        return [b[0] for b in DataLoader(d, batch_size=4, num_workers=workers)]
+
+    a, b = batches(0), batches(2)
+    assert len(a) == len(b) == 2 and all(torch.equal(p, q) for p, q in zip(a, b))
+
+
+def test_labels_follow_geometry_and_no_nan():
+    from thermalsynth_torch.motion import com_world, min_body_z
+
+    cfg = load_config(None, ["background.n_clips=8"])
+    d = ThermalSynthDataset(cfg, num_samples=60, return_meta=True)
+    n_fall = 0
+    for i in range(60):
+        x, y, meta = d.sample(i)
+        assert torch.isfinite(x).all()
+        person = meta.get("person_geometry")
+        if int(y) == 1:
+            n_fall += 1
+            com = person["com_world"]
+            assert (com[:, 0] < 0).any() and (com[:, 2] < 0).any()  # crossed the edge, below the quay
+            assert meta["visible_px"] >= cfg.dataset.min_visible_px
+        elif person is not None and meta["kind"] in cfg.motion.no_fall_kinds:
+            # no-fall bodies never go below quay level (legs of sit_edge hang over the wall, above the water)
+            assert person["min_z"] > -cfg.scene.drop_m
+            if meta["kind"] != "sit_edge":
+                assert person["min_z"] >= -0.05
+    assert 15 <= n_fall <= 45  # balanced classes by default
+
+
+@pytest.mark.parametrize(
+    "override, msg",
+    [
+        ("scene.drop_m=0", "scene.drop_m"),
+        ("clip.n_frames=0", "clip.n_frames"),
+        ("motion.fall_kinds=[cannonball]", "unknown motion kind 'cannonball'"),
+        ("warp.polygon=[[0,0],[1,1],[2,2],[0,3]]", "warp.polygon"),
+    ],
+)
+def test_bad_configs(override, msg):
+    with pytest.raises(ConfigError, match=msg):
+        ThermalSynthDataset(load_config(None, [override]))
+
+
+def test_constructing_the_dataset_creates_no_gl_context():
+    import subprocess
+    import sys
+
+    code = (
+        "import os; os.environ['PYOPENGL_PLATFORM'] = 'egl'\n"
+        "import sys\n"
+        "from thermalsynth_torch.dataset import ThermalSynthDataset\n"
+        "from thermalsynth_torch import render\n"
+        "d = ThermalSynthDataset(None, num_samples=2)\n"
+        "assert d._state is None and not render.has_worker_context()\n"
+        "assert 'pyrender' not in sys.modules and 'OpenGL' not in sys.modules\n"
+        "print('ok')\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "ok" in r.stdout, r.stderr
