@@ -191,7 +191,7 @@ def test_no_limb_goes_through_the_quay(kind, seed, height, drop, batter):
 def test_dive_enters_head_first_and_jump_feet_first():
     for seed in range(10):
         for kind, head_first in (("dive_head_first", True), ("jump_feet_first", False)):
-            c = _clip(kind, seed, drop=2.0, n=200, dt=0.01, phase="full")
+            c = _clip(kind, seed, drop=2.0, n=200, dt=0.02, phase="full")
             i = int(np.searchsorted(c.times_s, c.events["t_water_contact"]))
             kp = keypoints_world(c)[i]
             head, feet = kp[KI["head_top"], 2], kp[FEET, 2].min()

@@ -180,6 +180,40 @@ class ClipConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Training protocol (paper 4.3). Momentum and weight decay are our choice
+    (the paper states only SGD, lr 1e-3, batch 32, 20 epochs)."""
+
+    model: str = _f("alexnet", doc="alexnet, resnet18, or a dotted path to an nn.Module factory")
+    num_classes: int = _f(2, ge=2, doc="output classes")
+    weights: typing.Optional[str] = _f(None, doc="local weights file for the backbone (never downloaded)")
+    lr: float = _f(1e-3, gt=0.0, le=10.0, doc="SGD learning rate")
+    momentum: float = _f(0.9, ge=0.0, lt=1.0, doc="SGD momentum")
+    weight_decay: float = _f(0.0, ge=0.0, le=1.0, doc="L2 weight decay")
+    batch_size: int = _f(32, ge=1, le=65536, doc="samples per step (per process under DDP)")
+    epochs: int = _f(20, ge=1, doc="epochs of dataset.epoch_size samples")
+    val_size: int = _f(34596, ge=2, doc="fixed synthetic validation samples (paper: 17,298 per class)")
+    test_size: int = _f(2000, ge=0, doc="synthetic test samples evaluated after training (0: skip)")
+    num_workers: int = _f(2, ge=0, le=256, doc="DataLoader workers per process")
+    device: str = _f("auto", doc="auto, cpu, cuda or cuda:N")
+    amp: bool = _f(False, doc="mixed precision on CUDA")
+    channels_last: bool = _f(False, doc="channels_last memory format")
+    out_dir: str = _f("runs/default", doc="checkpoints, logs and the resolved config")
+    log_every: int = _f(20, ge=1, doc="steps between progress-bar updates of loss and accuracy")
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    """Evaluation on real footage (paper 4.1-4.2)."""
+
+    threshold: float = _f(0.5, ge=0.0, le=1.0, doc="fall probability above which a clip is a fall")
+    target_sensitivity: typing.Optional[float] = _f(None, gt=0.0, le=1.0,
+                                                    doc="pick the threshold reaching this sensitivity on val")
+    stride: int = _f(1, ge=1, doc="frames between three-frame stacks of a sequence")
+    batch_size: int = _f(64, ge=1, doc="clips per forward pass")
+
+
+@dataclasses.dataclass(frozen=True)
 class DemoConfig:
     """The background and compositing demo (``python -m thermalsynth_torch.demo``)."""
 
@@ -202,6 +236,8 @@ class Config:
     people: PeopleConfig = _f(factory=PeopleConfig)
     motion: MotionConfig = _f(factory=MotionConfig)
     dataset: DatasetConfig = _f(factory=DatasetConfig)
+    train: TrainConfig = _f(factory=TrainConfig)
+    eval: EvalConfig = _f(factory=EvalConfig)
     demo: DemoConfig = _f(factory=DemoConfig)
 
     def to_dict(self) -> dict:

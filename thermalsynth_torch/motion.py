@@ -1334,12 +1334,14 @@ def _pivot_fall(rng: np.random.Generator, p: MotionParams, h: float, *, rot_yaw:
                 axis_body: np.ndarray, pivot_body: Callable[[np.ndarray], np.ndarray], p0_world: np.ndarray,
                 pre_before: Callable[[float], tuple[np.ndarray, np.ndarray]], pose_core: Callable[[float], np.ndarray],
                 omega0: float, slide_vel: np.ndarray, slide_tau: float, info: dict[str, float | str],
-                release_range: tuple[float, float] | None = None) -> _Motion:
+                release_range: tuple[float, float] | None = None,
+                contact_kps: Sequence[str] = ()) -> _Motion:
     """A topple about a contact on the quay (toe, heels or outer foot edge), then flight and water.
 
     ``axis_body``: the body axis the topple turns about (unit, right-hand rule,
     positive theta tips the body over the edge); ``pivot_body(pose)``: the
-    contact in the body frame; ``p0_world``: where it is at the onset (t = 0).
+    contact in the body frame; ``p0_world``: where it is at the onset (t = 0);
+    ``contact_kps``: the foot keypoints on the stone (the outermost is dragged to the edge).
     The contact may slide (a stagger) at ``slide_vel`` decaying with ``slide_tau``.
     The contact is released when the pendulum's centripetal need exceeds gravity's
     radial pull (the contact would have to pull), with some jitter, or at an
@@ -1363,8 +1365,11 @@ def _pivot_fall(rng: np.random.Generator, p: MotionParams, h: float, *, rot_yaw:
     prof = _topple_profile(length, phi0, omega0, g, phi_r)
     t_leave = float(prof.t[-1])
     # the loaded foot is dragged over the stone to the edge itself by the release (a foot let go
-    # of behind the edge would drop through the corner)
-    to_edge = max(float(p0_world[0]) + 0.01, 0.0) / t_leave
+    # of behind the edge would drop through the corner): its outermost point ends at X = 0
+    q0 = pose_core(0.0)
+    kp0 = _fk(q0, h)[[_KI[k] for k in contact_kps]] - pivot_body(q0)
+    outer = float(p0_world[0]) + float((rot_yaw @ kp0.T)[0].min())
+    to_edge = max(outer + 0.002, 0.0) / t_leave
 
     def contact(t: float) -> np.ndarray:
         t = max(t, 0.0)
@@ -1441,7 +1446,7 @@ def _builder_trip(rng, p, h, span) -> _Motion:
     return _pivot_fall(rng, p, h, rot_yaw=rot_yaw, axis_body=np.array([-1.0, 0.0, 0.0]),
                        pivot_body=lambda qq: _fk(qq, h)[_KI[toe]], p0_world=p0, pre_before=pre_before,
                        pose_core=pose_core, omega0=gain * speed / r_len, slide_vel=np.zeros(3), slide_tau=0.0,
-                       info=info)
+                       info=info, contact_kps=(toe,))
 
 
 def _builder_slip(rng, p, h, span) -> _Motion:
@@ -1481,7 +1486,8 @@ def _builder_slip(rng, p, h, span) -> _Motion:
     info = {"yaw_rad": yaw, "slip_speed_m_s": v_slip, "variant": variant}
     return _pivot_fall(rng, p, h, rot_yaw=rot_yaw, axis_body=np.array([1.0, 0.0, 0.0]), pivot_body=heel_mid,
                        p0_world=p0, pre_before=pre_before, pose_core=pose_core, omega0=v_slip / r_len,
-                       slide_vel=np.zeros(3), slide_tau=0.0, info=info, release_range=(1.0, 1.45))
+                       slide_vel=np.zeros(3), slide_tau=0.0, info=info, release_range=(1.0, 1.45),
+                       contact_kps=heels)
 
 
 def _builder_stumble(rng, p, h, span) -> _Motion:
@@ -1497,13 +1503,12 @@ def _builder_stumble(rng, p, h, span) -> _Motion:
     # the water-side foot is at mid-stance at the onset
     u_side = gait.duty / 2.0
     gait = dataclasses.replace(gait, phase0=u_side if water_side == "l" else (u_side - 0.5) % 1.0)
-    half_w = 0.03 * h
-    lat = np.array([-half_w if water_side == "l" else half_w, 0.0, 0.0])
 
     def foot_edge(qq: np.ndarray) -> np.ndarray:
+        # the roll is about the water-side foot (its heel-toe line: the stick figure's foot has
+        # no width; the real outer edge is ~3 cm further out)
         kp = _fk(qq, h)
-        mid = (kp[_KI[f"{water_side}_heel"]] + kp[_KI[f"{water_side}_toe"]]) / 2.0
-        return mid + lat
+        return (kp[_KI[f"{water_side}_heel"]] + kp[_KI[f"{water_side}_toe"]]) / 2.0
 
     q_on, _ = gait.eval(0.0)
     p0 = np.array([_urange(rng, p.edge_gap_range_m) * 0.7, _urange(rng, p.quay_y_range), 0.0])
@@ -1534,7 +1539,8 @@ def _builder_stumble(rng, p, h, span) -> _Motion:
     info = {"speed_m_s": speed, "yaw_rad": yaw, "water_side": water_side, "side_speed_m_s": v_side}
     return _pivot_fall(rng, p, h, rot_yaw=rot_yaw, axis_body=axis, pivot_body=foot_edge, p0_world=p0,
                        pre_before=pre_before, pose_core=pose_core, omega0=v_side / r_len, slide_vel=slide,
-                       slide_tau=_u(rng, 0.15, 0.35), info=info)
+                       slide_tau=_u(rng, 0.15, 0.35), info=info,
+                       contact_kps=(f"{water_side}_heel", f"{water_side}_toe"))
 
 
 # --------------------------------------------------------------------------- falls: jumps and dives
