@@ -1,43 +1,90 @@
-# Default scene: the LTD harbour view (paper Table 1 camera), the embedded
-# procedural backgrounds, and the paper's shader and post-processing settings.
-# Every other config overrides this one; any key left out takes the value below.
+# Default configuration: the LTD harbour scene (paper Table 1 camera, calibrated
+# against measured ground points), the embedded procedural backgrounds, and the
+# paper's shader (Eq. 1-4: G = 0.05, L = 20) and post-processing (3x3 blur,
+# uniform noise, JPEG quality 5) settings. Every other config overrides this one;
+# a key left out takes its built-in default. Each key is documented (units,
+# allowed range) in thermalsynth_torch/config.py.
 seed: 0
 camera:
-  width: 384            # pixels
-  height: 288           # pixels
-  hfov_deg: 21.7        # degrees
+  width: 384
+  height: 288
+  hfov_deg: 21.7
 shader:
-  temperature_k: 300.5  # kelvin (paper 3.3)
-  material: human_skin  # Table 1: human_skin, cotton, asphalt, water, snow; paper_uniform = 0.972
-  material_emissivity: null   # set a number in [0, 1] to override `material`
+  temperature_k: 300.5
+  material: human_skin
+  material_emissivity: null
   blend_factor: 0.31
-  blend_factor_on: color      # eps = 0.31 * eps_colour + 0.69 * eps_material
-  gain: 0.05            # G of Eq. 4
-  level: 20.0           # L of Eq. 4, 8-bit levels
+  blend_factor_on: color
+  gain: 0.05
+  level: 20.0
 postprocess:
-  blur_kernel: 3        # 3x3 Gaussian (paper 3.4)
-  blur_sigma: 0.8493218 # kernel = [1, 2, 1] / 4 exactly
-  noise_amount: 0.1     # lerp weight of uniform noise on the person
+  blur_kernel: 3
+  blur_sigma: 0.8493218
+  noise_amount: 0.1
   noise_low: 0.0
   noise_high: 255.0
   jpeg_quality: 5
-  jpeg_backend: opencv  # opencv (libjpeg, exact) or kornia (differentiable)
+  jpeg_backend: opencv
   roi_margin: 8
   use_roi: true
 background:
-  source: procedural    # procedural | folder | ltd
+  source: procedural
   path: null
   n_clips: 256
   seed: 0
 warp:
-  # Water polygon, image pixels, top-left, top-right, bottom-right, bottom-left.
-  # Derived by tools/derive_water_polygon.py from the real LTD frames.
   polygon: [[0.0, 106.0], [55.2, 106.0], [127.5, 287.0], [0.0, 287.0]]
   height: 185
   width: 115
   backend: kornia
 clip:
   n_frames: 3
-demo:
-  n_samples: 8
-  out: demo_out
+scene:
+  image_points: [[100.0, 216.0], [68.0, 144.0], [258.0, 132.0], [320.0, 154.0]]
+  ground_points: [[0.0, 15.0], [0.0, 54.6], [12.8, 50.1], [12.4, 33.1]]
+  solve_focal: true
+  drop_m: 2.5
+  wall_batter_m: 0.5
+  quay_y_range: [12.0, 58.0]
+  occluder_polygons: [[[172.0, 0.0], [189.0, 0.0], [198.0, 288.0], [178.0, 288.0]], [[0.0, 274.0], [140.0, 268.0],
+      [140.0, 281.0], [0.0, 287.0]]]
+people:
+  preset: part_based
+  skin_temperature_k: 306.0
+  clothing_temperature_k: [298.0, 303.0]
+  clothing_emissivity: [0.75, 0.95]
+  skin_emissivity: 0.95
+  lod: auto
+motion:
+  frame_interval_s: 0.04
+  fall_ratio: 0.5
+  empty_ratio: 0.2
+  fall_kinds: [trip_topple, slip_backwards, jump_feet_first, dive_head_first, stumble_sideways]
+  no_fall_kinds: [walk, run, stand, sit_edge, lean_over, walk_near_edge]
+dataset:
+  min_visible_px: 12
+  max_resample: 20
+  background_cache: 256
+  epoch_size: 138000
+train:
+  model: alexnet
+  num_classes: 2
+  weights: null
+  lr: 0.001
+  momentum: 0.9
+  weight_decay: 0.0
+  batch_size: 32
+  epochs: 20
+  val_size: 34596
+  test_size: 2000
+  num_workers: 2
+  device: auto
+  amp: false
+  channels_last: false
+  out_dir: runs/default
+  log_every: 20
+eval:
+  threshold: 0.5
+  target_sensitivity: null
+  stride: 1
+  batch_size: 64

@@ -175,9 +175,12 @@ def test_feet_on_the_quay_until_they_leave_it(kind, seed, height, drop):
     assert before.any()
     feet = kp[before][:, FEET]
     # at every frame some foot point rests on the quay surface (Z = 0, X >= 0): the toe,
-    # heels or foot edge the body turns about, or both feet while standing and squatting
-    on_quay = (np.abs(feet[..., 2]) < 0.01) & (feet[..., 0] > -0.02)
+    # heels or foot the body turns about, or both feet while standing and squatting; the
+    # contact is dragged to the edge by the release and may overhang it by a few cm then
+    on_quay = (np.abs(feet[..., 2]) < 0.01) & (feet[..., 0] > -0.08)
     assert on_quay.any(axis=1).all()
+    first = kp[c.times_s <= c.events["t_onset"] + 1e-9][:, FEET]
+    assert first[..., 0].min() >= 0.0 and np.abs(first[..., 2]).min(axis=1).max() < 0.01
 
 
 @pytest.mark.parametrize("kind,seed,height,drop", _cases(MOTION_KINDS, 4))

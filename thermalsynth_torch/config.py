@@ -123,7 +123,7 @@ class SceneConfig:
     solve_focal: bool = _f(True, doc="also solve the focal length (lowers the reprojection error)")
     drop_m: float = _f(2.5, gt=0.0, le=30.0, doc="quay surface to water surface, metres")
     wall_batter_m: float = _f(0.5, ge=0.0, le=10.0, doc="how far the quay wall's foot lies beyond the edge, metres")
-    quay_y_range: tuple = _f((8.0, 60.0), range=True, doc="[Y min, Y max] of the quay where people appear, metres")
+    quay_y_range: tuple = _f((12.0, 58.0), range=True, doc="[Y min, Y max] of the quay where people appear, metres")
     occluder_polygons: tuple = _f(
         (
             ((172.0, 0.0), (189.0, 0.0), (198.0, 288.0), (178.0, 288.0)),  # lamp pole
@@ -153,7 +153,9 @@ class PeopleConfig:
 class MotionConfig:
     """Motions and their sampling."""
 
-    frame_interval_s: float = _f(0.2, gt=0.0, le=5.0, doc="time between the frames of a clip, seconds")
+    frame_interval_s: float = _f(0.04, gt=0.0, le=5.0,
+                                 doc="time between the frames of a clip, seconds (0.04: consecutive 25 FPS frames, "
+                                     "as the real test sets stack them)")
     fall_ratio: float = _f(0.5, ge=0.0, le=1.0, doc="share of fall (label 1) clips")
     empty_ratio: float = _f(0.2, ge=0.0, le=1.0, doc="share of no-fall clips with no person")
     fall_kinds: tuple = _f(("trip_topple", "slip_backwards", "jump_feet_first", "dive_head_first",
@@ -168,7 +170,7 @@ class DatasetConfig:
 
     min_visible_px: int = _f(12, ge=1, doc="warped water-region pixels of the person for a visible fall")
     max_resample: int = _f(20, ge=1, le=1000, doc="tries to draw a fall that is visible before giving up")
-    background_cache: int = _f(64, ge=0, le=100000, doc="background clips kept per worker (LRU)")
+    background_cache: int = _f(256, ge=0, le=100000, doc="background clips kept per worker (LRU; 256 procedural clips ~ 85 MB)")
     epoch_size: int = _f(138000, ge=1, doc="samples per epoch (paper: 69,000 per class)")
 
 

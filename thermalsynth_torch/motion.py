@@ -1335,13 +1335,14 @@ def _pivot_fall(rng: np.random.Generator, p: MotionParams, h: float, *, rot_yaw:
                 pre_before: Callable[[float], tuple[np.ndarray, np.ndarray]], pose_core: Callable[[float], np.ndarray],
                 omega0: float, slide_vel: np.ndarray, slide_tau: float, info: dict[str, float | str],
                 release_range: tuple[float, float] | None = None,
-                contact_kps: Sequence[str] = ()) -> _Motion:
+                contact_kps: Sequence[str] = (), slide_off: bool = False) -> _Motion:
     """A topple about a contact on the quay (toe, heels or outer foot edge), then flight and water.
 
     ``axis_body``: the body axis the topple turns about (unit, right-hand rule,
     positive theta tips the body over the edge); ``pivot_body(pose)``: the
     contact in the body frame; ``p0_world``: where it is at the onset (t = 0);
-    ``contact_kps``: the foot keypoints on the stone (the outermost is dragged to the edge).
+    ``contact_kps``: the foot keypoints on the stone (the outermost is dragged to the edge,
+    all of them with ``slide_off``).
     The contact may slide (a stagger) at ``slide_vel`` decaying with ``slide_tau``.
     The contact is released when the pendulum's centripetal need exceeds gravity's
     radial pull (the contact would have to pull), with some jitter, or at an
@@ -1365,11 +1366,12 @@ def _pivot_fall(rng: np.random.Generator, p: MotionParams, h: float, *, rot_yaw:
     prof = _topple_profile(length, phi0, omega0, g, phi_r)
     t_leave = float(prof.t[-1])
     # the loaded foot is dragged over the stone to the edge itself by the release (a foot let go
-    # of behind the edge would drop through the corner): its outermost point ends at X = 0
+    # of behind the edge would drop through the corner): its outermost point (or, with
+    # ``slide_off``, all of it: the heels slip off) ends at X = 0
     q0 = pose_core(0.0)
     kp0 = _fk(q0, h)[[_KI[k] for k in contact_kps]] - pivot_body(q0)
-    outer = float(p0_world[0]) + float((rot_yaw @ kp0.T)[0].min())
-    to_edge = max(outer + 0.002, 0.0) / t_leave
+    xs = float(p0_world[0]) + (rot_yaw @ kp0.T)[0]
+    to_edge = max(float(xs.max() if slide_off else xs.min()) + 0.002, 0.0) / t_leave
 
     def contact(t: float) -> np.ndarray:
         t = max(t, 0.0)
@@ -1487,7 +1489,7 @@ def _builder_slip(rng, p, h, span) -> _Motion:
     return _pivot_fall(rng, p, h, rot_yaw=rot_yaw, axis_body=np.array([1.0, 0.0, 0.0]), pivot_body=heel_mid,
                        p0_world=p0, pre_before=pre_before, pose_core=pose_core, omega0=v_slip / r_len,
                        slide_vel=np.zeros(3), slide_tau=0.0, info=info, release_range=(1.0, 1.45),
-                       contact_kps=heels)
+                       contact_kps=heels, slide_off=True)
 
 
 def _builder_stumble(rng, p, h, span) -> _Motion:

@@ -113,15 +113,22 @@ def water_box(scene) -> Box:
 # ------------------------------------------------------------------ the sample
 
 
-def _draw_person(cfg, st, rng: np.random.Generator, kind: str) -> Person:
+def _draw_motion(cfg, rng: np.random.Generator, kind: str):
+    """Phenotype and motion of one person (cheap: no skinning yet)."""
     from .motion import MotionParams, sample_motion
-    from .people import choose_lod, sample_phenotype
+    from .people import sample_phenotype
 
     mc = cfg.motion
     phen = sample_phenotype(rng)
     params = MotionParams(frame_interval_s=mc.frame_interval_s, drop_m=cfg.scene.drop_m,
-                          quay_y_range=tuple(cfg.scene.quay_y_range))
-    motion = sample_motion(kind, rng, params, cfg.clip.n_frames, phen.height_m)
+                          wall_batter_m=cfg.scene.wall_batter_m, quay_y_range=tuple(cfg.scene.quay_y_range))
+    return phen, sample_motion(kind, rng, params, cfg.clip.n_frames, phen.height_m)
+
+
+def _pose_person(cfg, st, kind: str, phen, motion) -> Person:
+    """Skin the body in every frame's pose and place it in the world."""
+    from .people import choose_lod
+
     if cfg.people.lod == "auto":
         px = max(_projected_height_px(st.scene.camera, m, phen.height_m) for m in motion.body_to_world)
         lod = choose_lod(px)
@@ -221,6 +228,7 @@ def render_sample(cfg, st, rng: np.random.Generator, seed: int, keep_full: bool 
     A fall draw that misses either is redrawn, at most ``dataset.max_resample``
     times, from the same generator.
     """
+    from .motion import has_left_quay
     from .people import PARTS
     from .render import projected_box
 
@@ -243,7 +251,13 @@ def render_sample(cfg, st, rng: np.random.Generator, seed: int, keep_full: bool 
         if kind == "empty":
             person = None
             break
-        person = _draw_person(cfg, st, rng, kind)
+        phen, motion = _draw_motion(cfg, rng, kind)
+        if want_fall and not has_left_quay(motion) and tries < cfg.dataset.max_resample:
+            # The stick figure never leaves the quay: no fall to see, redraw
+            # before paying for skinning and rendering.
+            timer.lap("motion_and_body")
+            continue
+        person = _pose_person(cfg, st, kind, phen, motion)
         geom = person_geometry(person)
         timer.lap("motion_and_body")
         box = union_box([projected_box(st.scene.camera, v, (h, w), ROI_MARGIN_PX) for v in person.vertices_world])
