@@ -1,9 +1,14 @@
-"""Evaluate a fall detector on real footage.
+"""Evaluate a fall detector on real footage and the synthetic test split.
 
-Evaluation arrives with a later issue; for now this entry point only says so.
+    python evaluate.py --checkpoint runs/default/best.pt \
+        --data /data/intentional_fall --data /data/dummy --synthetic-test 2000 --out eval_out
+
+See thermalsynth_torch/evaluate.py (``python evaluate.py --help``) for the
+formats, the threshold rules and the outputs.
 """
 import sys
 
+from thermalsynth_torch.evaluate import main
+
 if __name__ == "__main__":
-    print("evaluate.py: evaluation arrives with a later issue.", file=sys.stderr)
-    raise SystemExit(0)
+    sys.exit(main())

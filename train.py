@@ -1,11 +1,17 @@
-"""Train a fall detector on streamed synthetic clips.
+"""Train a fall detector on synthetic thermal clips streamed from ThermalSynthDataset.
 
-Training arrives with a later issue (the Dataset and the trainer); for now this
-entry point only says so.
+    python train.py --config configs/paper_alexnet.yaml [section.key=value ...] [--resume runs/x/last.pt]
+    torchrun --nproc_per_node N train.py --config ...      # DDP (nccl on GPU, gloo on CPU)
+
+See thermalsynth_torch/train.py for the stream, the checkpoint format and resume.
 """
+import os
 import sys
 
+# The dataset's workers render with pyrender; EGL must be chosen before anything imports it.
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+from thermalsynth_torch.train import main  # noqa: E402
+
 if __name__ == "__main__":
-    print("train.py: training arrives with a later issue (ThermalSynthDataset and the trainer). "
-          "For now run the image-pipeline demo: python -m thermalsynth_torch.demo", file=sys.stderr)
-    raise SystemExit(0)
+    sys.exit(main())

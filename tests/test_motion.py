@@ -179,8 +179,9 @@ def test_feet_on_the_quay_until_they_leave_it(kind, seed, height, drop):
     # contact is dragged to the edge by the release and may overhang it by a few cm then
     on_quay = (np.abs(feet[..., 2]) < 0.01) & (feet[..., 0] > -0.08)
     assert on_quay.any(axis=1).all()
+    # before the onset nothing stands beyond the edge (a swinging foot may pass over it)
     first = kp[c.times_s <= c.events["t_onset"] + 1e-9][:, FEET]
-    assert first[..., 0].min() >= 0.0 and np.abs(first[..., 2]).min(axis=1).max() < 0.01
+    assert np.all(first[..., 0][first[..., 2] < 0.01] >= 0.0)
 
 
 @pytest.mark.parametrize("kind,seed,height,drop", _cases(MOTION_KINDS, 4))
@@ -340,6 +341,34 @@ def test_swim_is_in_the_water_with_the_head_out():
 
 
 # --------------------------------------------------------------------------- geometry helpers
+
+
+def _placed(com_positions, height=1.75, drop=2.0, batter=0.0):
+    """A clip of standing rest poses whose COM sits at ``com_positions`` (T, 3)."""
+    com = np.asarray(com_positions, dtype=np.float64)
+    m = np.broadcast_to(np.eye(4), (len(com), 4, 4)).copy()
+    m[:, :3, 3] = com - [0.0, 0.0, 0.55 * height]
+    return M.MotionClip("stand", 0, np.arange(len(com)) * 0.04, m, [M.rest_pose()] * len(com), {}, height, 0.04,
+                        drop, batter)
+
+
+def test_quay_penetration_follows_the_battered_wall():
+    # feet 1 m below the edge, ~0.5 m out: clear of a vertical wall, the right foot inside a wall
+    # whose foot lies 1 m out at the water line (2 m down)
+    com = [[-0.5, 0.0, -1.0 + 0.55 * 1.75]]
+    assert quay_penetration(_placed(com, batter=0.0)).max() == 0.0
+    # the right foot, 0.055 H to the right (+X) of the origin, is 0.055 H inside the face (X = -0.5 there)
+    assert quay_penetration(_placed(com, batter=1.0)).max() == pytest.approx(0.055 * 1.75, abs=1e-9)
+    assert quay_penetration(_placed(com, batter=1.0)).max() > 0.05
+    assert quay_penetration(_placed([[-0.5, 0.0, -4.0 + 0.55 * 1.75]], batter=1.0)).max() == 0.0  # under water
+
+
+def test_has_left_quay_needs_beyond_the_edge_and_below_the_quay_level():
+    assert not has_left_quay(_placed([[1.0, 0.0, 0.9], [-0.5, 0.0, 0.3]]))  # over the water, above the quay
+    assert not has_left_quay(_placed([[0.5, 0.0, -0.2]]))  # below the quay level but on the quay side
+    assert has_left_quay(_placed([[1.0, 0.0, 0.9], [-0.3, 0.0, -0.1]]))
+    assert list(M.off_quay(_placed([[1.0, 0.0, 0.9], [-0.3, 0.0, -0.1]]))) == [False, True]
+    assert quay_penetration(_placed([[0.5, 0.0, -0.2]])).max() > 0.1  # its feet are in the stone
 
 
 def test_com_and_lowest_point_helpers():

@@ -53,8 +53,8 @@ helper                     vector           effect for a > 0
 Why: R_x(+a) maps the hanging thigh (0, 0, -1) to (0, sin a, -cos a), forward;
 R_x(-a) maps the upright trunk (0, 0, 1) to (0, sin a, cos a), forward;
 R_y(+a) maps the hanging arm (0, 0, -1) to (-sin a, 0, -cos a), to the left.
-:func:`compose` multiplies rotations (``compose(a, b) = exp(a) exp(b)``: ``b``
-acts first, in the frame ``a`` has rotated).
+:func:`compose` multiplies rotations: ``compose(a, b) = exp(a) @ exp(b)``, the
+rightmost acting first, all about the rest-pose body axes.
 
 Stick figure and body proportions
 ---------------------------------
@@ -71,34 +71,55 @@ the ballistic flight below is exact for this point.
 
 Motions
 -------
-Fall kinds (label 1, :data:`FALL_KINDS`): ``trip_topple`` (walks towards the
-edge, the toe catches at the edge, topples forward over it), ``slip_backwards``
-(stands with the back to the water, the heels slip off the edge, falls
-backwards), ``jump_feet_first``, ``dive_head_first`` (crouch, push, take-off at
-2-4 m/s), ``stumble_sideways`` (walks along the edge, staggers and topples
-sideways over it). No-fall kinds (label 0, :data:`NO_FALL_KINDS`): ``empty``
-(no person: ``person_present`` is False, identity transforms and rest poses),
-``walk``, ``run``, ``stand``, ``sit_edge`` (sitting on the edge, legs dangling
-over the water), ``lean_over`` (standing at the edge, bent forward over it),
-``walk_near_edge``. In-water kind (label 2 "in_water", :data:`IN_WATER_KINDS`):
-``swim`` (already in the water: treading water or swimming slowly; the
-dataset decides how to map it, it is neither a fall nor a person on the quay).
+Fall kinds (label 1, :data:`FALL_KINDS`):
 
-Physics: before leaving the quay the feet are on it (walking: inverse-
-kinematics legs, the stance foot planted; topples: the body rotates about the
-toe / heel / outer foot edge at the edge as an inverted pendulum, released when
-the contact force would have to pull). After leaving, the COM flies
+* ``trip_topple``: walks towards the edge (up to 45 deg off square); at the
+  onset the stance foot's toe is at the edge, the other foot steps forward into
+  the void and the body topples forward over the caught toe;
+* ``slip_backwards``: stands with the back to the water, heels at the edge; the
+  heels slip off and the body falls backwards about them;
+* ``jump_feet_first`` / ``dive_head_first``: stands facing the water, squats
+  and pushes off the planted toes (take-off 2-4 m/s, scaled down for children
+  by sqrt(H / 1.75 m); elevation 15-55 deg for jumps, 5-35 deg for dives), then
+  enters feet first (pitch -15..20 deg) or head first (100-170 deg);
+* ``stumble_sideways``: walks along the edge, staggers and rolls sideways over
+  the water-side foot into the water.
+
+No-fall kinds (label 0, :data:`NO_FALL_KINDS`): ``empty`` (no person:
+``person_present`` is False, identity transforms, rest poses), ``walk``,
+``run``, ``stand``, ``sit_edge`` (sitting on the edge stone, legs dangling over
+the water, tucked forward where the wall is low or battered), ``lean_over``
+(toes at the edge, bent forward at the hips over the water), ``walk_near_edge``
+(0.3-0.8 m from the edge, parallel to it). In-water kind (label 2 "in_water",
+:data:`IN_WATER_KINDS`): ``swim`` (already in the water: treading water, or a
+head-up breaststroke along the quay; neither a fall nor a person on the quay:
+the dataset decides how to map it; :func:`has_left_quay` is True for it).
+
+Physics
+-------
+Before leaving the quay the feet are on it. Walking and running: IK legs, the
+stance foot planted (cadence 1.8-2.0 steps/s walking, 2.8-3.2 running, rising
+with speed and, at equal speed, with shorter legs as sqrt(1.75 m / H)).
+Topples: the body turns about the toe / heels / foot at the edge as a rigid
+inverted pendulum from the walking, slipping or staggering momentum, and is
+released when the contact would have to pull (heels of a backward slip hold on
+until 57-83 deg); the contact is dragged to the very edge by then. Jumps: the
+COM follows a prescribed squat and push that ends at the take-off velocity,
+the legs solved by IK with the toes planted. After leaving, the COM flies
 ballistically under ``g`` (``z = z0 + vz t - g t^2 / 2``) with a constant
-angular velocity, from the velocity the motion had at release (trip: walking
-speed; jumps: 2-4 m/s take-off). When the COM reaches the water surface the
-body decelerates (critically damped, 0.25-0.45 s) towards a floating depth
-(COM 0.25-0.35 H under the surface: head and shoulders out), turns upright and
-treads water.
+angular velocity, both taken from the motion at release, so the trajectory is
+continuous (a trip leaves at ~2-3.5 m/s). Where that flight would swing a limb
+through the quay edge, the edge kicks the body off (less spin, an outward
+push; rare, recorded in ``info``). When the COM reaches the water surface the
+body decelerates (critically damped, 0.25-0.45 s, a brief plunge) towards a
+floating depth (COM 0.25-0.35 H under the surface: head and shoulders out),
+turns upright and treads water, bobbing.
 
 No-fall rule (what tests and the dataset may rely on): no stick-figure
 keypoint of a no-fall body goes below Z = -0.05 m, except the leg keypoints of
 ``sit_edge`` (:data:`SIT_EDGE_HANGING_KEYPOINTS`), which hang over the water
-(X < 0, in front of the wall) and stay above the water surface Z = -drop.
+(X < 0, in front of the wall) and stay above the water surface Z = -drop; the
+COM of a no-fall body never leaves the quay (:func:`has_left_quay` is False).
 
 Frame interval
 --------------
@@ -388,9 +409,9 @@ def spine_twist(angle: float) -> Vec3:
 
 
 def compose(*rotvecs: Sequence[float]) -> Vec3:
-    """One rotation vector for ``exp(r1) @ exp(r2) @ ...`` (the last acts first, in the frame the
-    earlier ones rotated): ``compose(shoulder_flex(f), shoulder_abduct(a, "l"))`` raises the arm
-    out by ``a`` and then swings that arm forward/up by ``f``."""
+    """One rotation vector for ``exp(r1) @ exp(r2) @ ...``: the last acts first, all about the
+    rest-pose body axes. ``compose(shoulder_flex(f), shoulder_abduct(a, "l"))`` raises the left
+    arm out by ``a``, then swings that raised arm forward/up by ``f`` about the body's X axis."""
     nonzero = [r for r in rotvecs if any(float(x) != 0.0 for x in r)]
     if len(nonzero) <= 1:
         return tuple(float(x) for x in nonzero[0]) if nonzero else (0.0, 0.0, 0.0)  # type: ignore[return-value]
@@ -451,6 +472,7 @@ def stick_figure(pose: Mapping[str, Sequence[float]], body_height_m: float) -> d
 
 
 def _com_body(height: float) -> np.ndarray:
+    """The COM in the body frame (metres): 0.55 H above the floor, rigid with the pelvis."""
     return np.array([0.0, 0.0, COM_HEIGHT_FRACTION * height])
 
 
@@ -472,9 +494,17 @@ class MotionParams:
     the body origin's distance from the edge for ``walk_near_edge``,
     ``edge_gap_range_m`` the gap between the edge and the feet at a fall's
     onset, at ``lean_over`` and before jumps. ``wall_batter_m``: the quay wall's
-    foot lies this far beyond the edge (as the scene's ``wall_batter_m``).
-    ``kind_weights``: ``((kind, weight), ...)`` for :func:`sample_kind`
-    (unnamed kinds weigh 1).
+    foot lies this far beyond the edge (as the scene's ``wall_batter_m``; pass
+    it on, so no limb is put through a sloped wall). Jumps: take-off speed,
+    elevation above the horizontal and trunk lean at take-off; dives also the
+    pitch at water entry (90 = horizontal, 180 = vertical head down).
+    ``float_depth_range``: COM depth under the surface when floating, fraction
+    of the height; ``water_stop_time_range_s``: time constant of the stop in
+    the water; ``swim_x_range_m``: where swimmers are (X < 0). Default phase
+    weights, 3 frames at 0.04 s: "start" clips keep the COM above the quay
+    level (:func:`has_left_quay` False), about half of "mid_air" ones and all
+    "splash" ones have left it. ``kind_weights``: ``((kind, weight), ...)`` for
+    :func:`sample_kind` (unnamed kinds weigh 1).
     """
 
     frame_interval_s: float = 0.04
@@ -492,7 +522,7 @@ class MotionParams:
     edge_gap_range_m: tuple[float, float] = (0.0, 0.15)
     jump_speed_range_m_s: tuple[float, float] = (2.0, 4.0)
     jump_elevation_range_deg: tuple[float, float] = (15.0, 55.0)
-    dive_elevation_range_deg: tuple[float, float] = (-5.0, 35.0)
+    dive_elevation_range_deg: tuple[float, float] = (5.0, 35.0)
     jump_lean_range_deg: tuple[float, float] = (10.0, 35.0)
     dive_lean_range_deg: tuple[float, float] = (30.0, 60.0)
     dive_entry_pitch_range_deg: tuple[float, float] = (100.0, 170.0)
@@ -598,15 +628,18 @@ _State = tuple[np.ndarray, np.ndarray, np.ndarray]  # R (3, 3), origin (3,), pos
 
 
 def _smoothstep(x: float) -> float:
+    """0 -> 1 on [0, 1] with zero slope at both ends."""
     x = min(max(x, 0.0), 1.0)
     return x * x * (3.0 - 2.0 * x)
 
 
 def _u(rng: np.random.Generator, lo: float, hi: float) -> float:
+    """One uniform draw in [lo, hi)."""
     return float(rng.uniform(lo, hi))
 
 
 def _urange(rng: np.random.Generator, r: Sequence[float]) -> float:
+    """One uniform draw in the (low, high) range ``r``."""
     return float(rng.uniform(r[0], r[1]))
 
 
@@ -624,6 +657,7 @@ def _blend(a: np.ndarray, b: np.ndarray, w: float | np.ndarray) -> np.ndarray:
 
 
 def _pose(entries: Mapping[str, Sequence[float]]) -> np.ndarray:
+    """Joint name -> rotation vector entries as a (J, 3) array (zeros elsewhere)."""
     out = np.zeros((len(JOINTS), 3))
     for k, v in entries.items():
         out[_JI[k]] = v
@@ -653,11 +687,13 @@ def _arm(side: str, flex: float, abduct: float, elbow: float) -> dict[str, Vec3]
 
 
 def _leg(side: str, flex: float, knee: float, ankle: float = 0.0, abduct: float = 0.0) -> dict[str, Vec3]:
+    """Hip out by ``abduct`` then flexed by ``flex``, knee bend, ankle dorsiflexion; radians."""
     return {f"{side}_hip": _rot_xy(flex, hip_abduct(abduct, side)[1]),
             f"{side}_knee": knee_bend(knee), f"{side}_ankle": ankle_flex(ankle)}
 
 
 def _other(side: str) -> str:
+    """The other side: "l" <-> "r"."""
     return "r" if side == "l" else "l"
 
 
@@ -793,6 +829,7 @@ class _Gait:
 
 def _sample_gait(rng: np.random.Generator, p: MotionParams, height: float, speed: float,
                  running: bool, phase0: float) -> _Gait:
+    """A walking or running gait at ``speed`` m/s for a person ``height`` m tall."""
     # cadence grows with speed and, at a given speed, with shorter legs (Froude scaling)
     froude = math.sqrt(1.75 / height)
     if running:
@@ -863,7 +900,8 @@ class _Motion:
     person_present: bool = True
 
 
-def _builder_empty(rng, p, h, span) -> _Motion:
+def _builder_empty(rng: np.random.Generator, p: MotionParams, h: float, span: float) -> _Motion:
+    """No person: identity transforms, rest poses, ``person_present`` False."""
     rest = np.zeros((len(JOINTS), 3))
     return _Motion(lambda t: (np.eye(3), np.zeros(3), rest), {}, {}, person_present=False)
 
@@ -872,8 +910,9 @@ def _straight_path(rng: np.random.Generator, p: MotionParams, speed: float, span
                    x_range: Sequence[float], max_dev_rad: float, away_only: bool) -> tuple[np.ndarray, np.ndarray]:
     """A path along the quay: position at the clip's middle (x, y) and the unit direction (x, y).
 
-    Mostly along +/-Y; the deviation turns towards the water only when the
-    whole clip then stays at or beyond ``x_range[0]`` from the edge.
+    Mostly along +/-Y, up to ``max_dev_rad`` off (towards the quay only with
+    ``away_only``); the deviation and the middle are chosen so the whole clip
+    stays within ``x_range`` (metres from the edge).
     """
     sign = 1.0 if rng.uniform() < 0.5 else -1.0
     dev = _u(rng, 0.0, max_dev_rad)
@@ -891,6 +930,7 @@ def _straight_path(rng: np.random.Generator, p: MotionParams, speed: float, span
 
 def _builder_gait(kind: str) -> Callable[..., _Motion]:
     def build(rng: np.random.Generator, p: MotionParams, h: float, span: float) -> _Motion:
+        """Walking or running in a straight line along the quay at constant speed."""
         running = kind == "run"
         speed = _urange(rng, p.run_speed_range_m_s if running else p.walk_speed_range_m_s)
         gait = _sample_gait(rng, p, h, speed, running, _u(rng, 0.0, 1.0))
@@ -914,7 +954,8 @@ def _builder_gait(kind: str) -> Callable[..., _Motion]:
     return build
 
 
-def _builder_stand(rng, p, h, span) -> _Motion:
+def _builder_stand(rng: np.random.Generator, p: MotionParams, h: float, span: float) -> _Motion:
+    """Standing somewhere on the quay, any heading, an arm variant, swaying."""
     pose_fn, variant = _idle_pose(rng)
     x, y = _urange(rng, p.quay_x_range_m), _urange(rng, p.quay_y_range)
     yaw = _u(rng, -math.pi, math.pi)
@@ -924,11 +965,13 @@ def _builder_stand(rng, p, h, span) -> _Motion:
 
 
 def _facing_water_yaw(rng: np.random.Generator, max_dev_deg: float) -> float:
+    """Yaw facing the water (-X), up to ``max_dev_deg`` degrees either way."""
     a = math.radians(_u(rng, -max_dev_deg, max_dev_deg))
     return yaw_facing((-math.cos(a), math.sin(a)))
 
 
-def _builder_lean(rng, p, h, span) -> _Motion:
+def _builder_lean(rng: np.random.Generator, p: MotionParams, h: float, span: float) -> _Motion:
+    """Toes at the edge, bent forward at the hips (and spine) over the water, slowly rocking."""
     yaw = _facing_water_yaw(rng, 40.0)
     rot_yaw = _rot_z(yaw)
     hinge0 = _u(rng, 0.3, 0.95)  # hip hinge: pelvis pitched forward, thighs stay vertical
@@ -972,7 +1015,8 @@ def _builder_lean(rng, p, h, span) -> _Motion:
     return _Motion(state, {}, info)
 
 
-def _builder_sit(rng, p, h, span) -> _Motion:
+def _builder_sit(rng: np.random.Generator, p: MotionParams, h: float, span: float) -> _Motion:
+    """Sitting on the edge stone facing the water, thighs over the edge, shins hanging and kicking."""
     yaw = _facing_water_yaw(rng, 25.0)
     rot = _rot_z(yaw)
     thigh = SEGMENT_FRACTIONS["thigh"] * h
@@ -1063,7 +1107,8 @@ def _tread_pose(rng: np.random.Generator) -> Callable[[float], np.ndarray]:
     return lambda t: base + osc(t)
 
 
-def _builder_swim(rng, p, h, span) -> _Motion:
+def _builder_swim(rng: np.random.Generator, p: MotionParams, h: float, span: float) -> _Motion:
+    """Already in the water, away from the wall: treading water or a head-up breaststroke."""
     variant = str(rng.choice(["tread", "swim"]))
     surface = -p.drop_m
     x = min(_urange(rng, p.swim_x_range_m), -p.wall_batter_m - 0.8 * h)  # arms clear of the wall
@@ -1235,20 +1280,23 @@ def _build_fall(rng: np.random.Generator, p: MotionParams, h: float, *, t_leave:
     w_rel = matrix_to_rotvec(r0 @ r1.T) / hd if flight_w is None else np.asarray(flight_w, dtype=np.float64)
 
     # the flight's poses do not depend on the flight, so their keypoints are computed once
-    flight = _Ballistic(t_leave, c0, v_rel, r0, w_rel, g)
-    t_end = t_leave + flight.time_to_z(-drop)  # a horizontal push does not change it
+    t_end = t_leave + _Ballistic(t_leave, c0, v_rel, r0, w_rel, g).time_to_z(-drop)  # no push changes it
     t_probe = np.linspace(t_leave, t_end, max(int(math.ceil((t_end - t_leave) / 0.03)), 1) + 1)[1:-1]
-    kp_probe = _fk(np.stack([pose_core(float(t)) for t in t_probe]), h) if len(t_probe) else np.zeros((0,))
-    kick = (1.0, 0.0)
+    kp_probe = _fk(np.stack([pose_core(float(t)) for t in t_probe]), h) if len(t_probe) else None
+    best: tuple[float, _Ballistic, tuple[float, float], np.ndarray | None] | None = None
     for spin, push in _EDGE_KICKS:
-        flight = _Ballistic(t_leave, c0, v_rel + np.array([-push, 0.0, 0.0]), r0, spin * w_rel, g)
-        live = np.ones(len(t_probe), dtype=bool)
-        rots = np.stack([flight.rot(float(t)) for t in t_probe[live]]) if live.any() else np.zeros((0, 3, 3))
-        coms = np.stack([flight.com(float(t)) for t in t_probe[live]]) if live.any() else np.zeros((0, 3))
-        world = np.einsum("tij,tkj->tki", rots, kp_probe[live]) + (coms - rots @ cb)[:, None, :]
-        kick = (spin, push)
-        if not live.any() or _penetration(world, drop, batter).max() < 0.005:
+        cand = _Ballistic(t_leave, c0, v_rel + np.array([-push, 0.0, 0.0]), r0, spin * w_rel, g)
+        depth, world = 0.0, None
+        if kp_probe is not None:
+            rots = np.stack([cand.rot(float(t)) for t in t_probe])
+            coms = np.stack([cand.com(float(t)) for t in t_probe])
+            world = np.einsum("tij,tkj->tki", rots, kp_probe) + (coms - rots @ cb)[:, None, :]
+            depth = float(_penetration(world, drop, batter).max())
+        if best is None or depth < best[0] - 1e-3:  # a kick must help to be taken
+            best = (depth, cand, (spin, push), world)
+        if depth < 0.005:
             break
+    _, flight, kick, kp_flight = best
     t_entry = t_leave + flight.time_to_z(-drop)
     water = _sample_water(rng, p, h, t_entry, flight.com(t_entry), flight.vel(t_entry), flight.rot(t_entry),
                           flight.w)
@@ -1272,18 +1320,45 @@ def _build_fall(rng: np.random.Generator, p: MotionParams, h: float, *, t_leave:
         r = water.rot(t)
         return r, water.com(t) - r @ cb, q
 
-    # events on a 20 ms grid, linearly interpolated
-    ts = np.arange(0.0, t_entry, 0.02)
-    ts = np.append(ts, t_entry)
-    states = [state(float(t)) for t in ts]
-    coms = np.stack([r @ cb + o for r, o, _ in states])
-    t_cross = _first_negative(ts, coms[:, 0])
-    near = ts >= t_leave - 0.3
-    kp = _fk(np.stack([q for (_, _, q), n in zip(states, near) if n]), h)
-    rots = np.stack([r for (r, _, _), n in zip(states, near) if n])
-    origins = np.stack([o for (_, o, _), n in zip(states, near) if n])
-    lowest = (np.einsum("tij,tkj->tki", rots, kp) + origins[:, None, :])[:, :, 2].min(axis=1)
-    t_contact = _first_negative(ts[near], lowest + drop)
+    def lowest(ts: np.ndarray) -> np.ndarray:
+        """Lowest keypoint height (m) at the times ``ts``."""
+        states = [state(float(t)) for t in ts]
+        kp = _fk(np.stack([q for _, _, q in states]), h)
+        return np.einsum("tij,tkj->tki", np.stack([r for r, _, _ in states]), kp)[:, :, 2].min(axis=1) \
+            + np.stack([o for _, o, _ in states])[:, 2]
+
+    # the COM crosses the edge before the release (topples) or in the straight-line flight
+    if c0[0] < 0.0:
+        lo, hi = 0.0, t_leave
+        for _ in range(14):
+            mid = (lo + hi) / 2
+            r, o, _ = state(mid)
+            lo, hi = (lo, mid) if float((r @ cb + o)[0]) < 0.0 else (mid, hi)
+        t_cross: float | None = hi
+    else:
+        vx = float(flight.v0[0])
+        t_cross = t_leave + float(c0[0]) / -vx if vx < 0.0 else None
+        if t_cross is not None and t_cross > t_entry:
+            t_cross = None
+    # water contact: on the flight's probe keypoints, or before the release over a low wall
+    t_contact = None
+    if kp_flight is not None:
+        low = kp_flight[:, :, 2].min(axis=1)
+        ts = np.concatenate([[t_leave], t_probe, [t_entry]])
+        vals = np.concatenate([lowest(np.array([t_leave])), low, lowest(np.array([t_entry]))]) + drop
+        t_contact = _first_negative(ts, vals)
+    if t_contact is None or t_contact <= t_leave:
+        ts = np.linspace(max(0.0, t_leave - 0.3), t_entry, 30)
+        vals = lowest(ts) + drop
+        t_contact = _first_negative(ts, vals)
+    if t_contact is not None and t_contact > ts[0]:
+        # bisect the bracketing step, keeping the side where the body touches the water
+        i = int(np.searchsorted(ts, t_contact))
+        lo, hi = float(ts[max(i - 1, 0)]), float(ts[min(i, len(ts) - 1)])
+        for _ in range(10):
+            mid = (lo + hi) / 2
+            lo, hi = (lo, mid) if lowest(np.array([mid]))[0] + drop < 0.0 else (mid, hi)
+        t_contact = hi
     events = {"t_onset": 0.0, "t_leave_quay": t_leave, "t_cross_edge": math.nan if t_cross is None else t_cross,
               "t_water_contact": t_entry if t_contact is None else min(t_contact, t_entry),
               "t_com_entry": t_entry}
@@ -1403,7 +1478,8 @@ def _onset_blend(pre_pose: Callable[[float], np.ndarray], fall_pose: Callable[[f
     return pose
 
 
-def _builder_trip(rng, p, h, span) -> _Motion:
+def _builder_trip(rng: np.random.Generator, p: MotionParams, h: float, span: float) -> _Motion:
+    """Walks to the edge, the toe catches on it and the body topples forward into the water."""
     speed = _urange(rng, p.walk_speed_range_m_s)
     lead = str(rng.choice(["l", "r"]))
     # at the onset the lead foot is at mid-stance with its toe at the edge: the other foot
@@ -1451,7 +1527,8 @@ def _builder_trip(rng, p, h, span) -> _Motion:
                        info=info, contact_kps=(toe,))
 
 
-def _builder_slip(rng, p, h, span) -> _Motion:
+def _builder_slip(rng: np.random.Generator, p: MotionParams, h: float, span: float) -> _Motion:
+    """Stands with the back to the water at the edge; the heels slip off, a fall backwards."""
     alpha = math.radians(_u(rng, -30.0, 30.0))
     yaw = yaw_facing((math.cos(alpha), math.sin(alpha)))  # back to the water
     rot_yaw = _rot_z(yaw)
@@ -1492,7 +1569,8 @@ def _builder_slip(rng, p, h, span) -> _Motion:
                        contact_kps=heels, slide_off=True)
 
 
-def _builder_stumble(rng, p, h, span) -> _Motion:
+def _builder_stumble(rng: np.random.Generator, p: MotionParams, h: float, span: float) -> _Motion:
+    """Walks along the edge, staggers towards the water and rolls over the water-side foot."""
     speed = _urange(rng, p.walk_speed_range_m_s)
     sign = 1.0 if rng.uniform() < 0.5 else -1.0  # walking along +Y or -Y
     # facing +Y the water (-X) is on the left; facing -Y it is on the right
@@ -1656,6 +1734,7 @@ def _builder_jump(kind: str) -> Callable[..., _Motion]:
     dive = kind == "dive_head_first"
 
     def build(rng: np.random.Generator, p: MotionParams, h: float, span: float) -> _Motion:
+        """Stands facing the water at the edge, squats, pushes off and flies into the water."""
         g = p.gravity_m_s2
         yaw = _facing_water_yaw(rng, 25.0)
         rot_yaw = _rot_z(yaw)
@@ -1765,6 +1844,7 @@ assert set(_BUILDERS) == set(MOTION_KINDS)
 
 
 def _check_height(body_height_m: float) -> float:
+    """The body height as a float, metres, or a ValueError outside [0.5, 2.5] m."""
     try:
         h = float(body_height_m)
     except (TypeError, ValueError) as err:
@@ -1775,6 +1855,7 @@ def _check_height(body_height_m: float) -> float:
 
 
 def _check_kind(kind: str) -> str:
+    """The kind, or a ValueError naming it and listing the known kinds."""
     if kind not in _BUILDERS:
         raise ValueError(f"unknown motion kind {kind!r}; known kinds: {', '.join(MOTION_KINDS)}")
     return kind

@@ -1,0 +1,20 @@
+# Paper protocol (ThermalSynth 3.5, 4.3) with ResNet-18: SGD, learning rate 1e-3,
+# batch 32, 20 epochs of 138,000 clips (69,000 per class), the best of 20
+# validations on 34,596 fixed synthetic clips kept. Momentum and weight decay are
+# not stated in the paper: momentum 0.9 (PyTorch tutorials' choice), no decay.
+# Everything else takes the defaults of configs/default.yaml (scene, shader,
+# motions). Run: python train.py --config configs/paper_resnet18.yaml
+train:
+  model: resnet18
+  lr: 0.001
+  momentum: 0.9
+  weight_decay: 0.0
+  batch_size: 32
+  epochs: 20
+  val_size: 34596
+  test_size: 2000
+  num_workers: 8
+  device: auto
+  out_dir: runs/paper_resnet18
+dataset:
+  epoch_size: 138000

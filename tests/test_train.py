@@ -1,0 +1,234 @@
+"""The trainer: stream arithmetic, a short run that learns, exact resume,
+2-process DDP on gloo, and inputs that must fail before training (exit 2).
+
+Runs render real samples, so sizes are tiny (tens of clips); the learning run
+makes people bright and no-fall clips empty so that a few hundred clips are
+enough to learn.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+import pytest  # noqa: E402
+import torch  # noqa: E402
+from torch import nn  # noqa: E402
+
+from thermalsynth_torch import train as T  # noqa: E402
+from thermalsynth_torch.dataset import shard_indices  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+TESTS = Path(__file__).resolve().parent
+TINY_NET = "test_train.tiny_net"  # importable: pytest puts tests/ on sys.path (PYTHONPATH for subprocesses)
+
+
+def tiny_net(num_classes: int, in_channels: int) -> nn.Module:
+    """A small batch-normalised CNN (trains in a fraction of AlexNet's time);
+    its dropout makes an exact resume depend on the restored RNG state."""
+    def block(i: int, o: int) -> list[nn.Module]:
+        return [nn.Conv2d(i, o, 3, stride=2, padding=1, bias=False), nn.BatchNorm2d(o), nn.ReLU()]
+
+    return nn.Sequential(*block(in_channels, 8), *block(8, 16), *block(16, 32), nn.AdaptiveMaxPool2d(1),
+                         nn.Flatten(), nn.Dropout(0.3), nn.Linear(32, num_classes))
+
+
+def tiny(out: Path, *extra: str) -> list[str]:
+    """Overrides of a tiny run writing to ``out``."""
+    return [f"train.out_dir={out}", f"train.model={TINY_NET}", "dataset.epoch_size=48", "train.batch_size=16",
+            "train.val_size=16", "train.test_size=0", "train.epochs=2", "train.num_workers=0",
+            "train.device=cpu", "eval.batch_size=16", *extra]
+
+
+def debug_record(folder: Path, rank: int = 0) -> dict:
+    return json.loads((folder / f"rank{rank}.json").read_text())
+
+
+# --------------------------------------------------------------------------- stream arithmetic (no rendering)
+
+
+@pytest.mark.parametrize("world", [1, 2, 3])
+@pytest.mark.parametrize("workers", [1, 2, 3])
+def test_restart_blocks_at_zero_is_the_datasets_sharding(world, workers):
+    n, block = 203, 7
+    for rank in range(world):
+        for w in range(workers):
+            ours = [i for b in T.restart_blocks(-(-n // block), rank, world, w, workers)
+                    for i in range(b * block, min((b + 1) * block, n))]
+            assert ours == list(shard_indices(0, n, rank * workers + w, world * workers, block))
+
+
+def round_robin(worker_streams: list[list[int]]) -> list[int]:
+    """How a DataLoader interleaves its workers' batches (in turn, skipping the exhausted)."""
+    out, its = [], [iter(s) for s in worker_streams]
+    active = list(range(len(its)))
+    while active:
+        for w in list(active):
+            try:
+                out.append(next(its[w]))
+            except StopIteration:
+                active.remove(w)
+    return out
+
+
+@pytest.mark.parametrize("world,workers", [(1, 1), (1, 3), (2, 1), (2, 2), (3, 2)])
+def test_restart_at_any_batch_continues_the_rank_sequence(world, workers):
+    n_blocks = 23
+    for rank in range(world):
+        full = round_robin([list(T.restart_blocks(n_blocks, rank, world, w, workers)) for w in range(workers)])
+        assert len(full) == T.batches_per_rank(n_blocks * 5, 5, rank, world, workers)
+        for start in range(len(full) + 1):
+            resumed = round_robin([list(T.restart_blocks(n_blocks, rank, world, w, workers, start))
+                                   for w in range(workers)])
+            assert resumed == full[start:], (rank, start)
+
+
+def test_single_rank_order_does_not_depend_on_workers():
+    seqs = [round_robin([list(T.restart_blocks(17, 0, 1, w, nw, 5)) for w in range(nw)]) for nw in (1, 2, 4)]
+    assert seqs[0] == seqs[1] == seqs[2] == list(range(5, 17))
+
+
+def test_steps_per_epoch_is_the_smallest_rank():
+    assert T.steps_per_epoch(100, 10, 1, 2) == 10
+    assert T.steps_per_epoch(101, 10, 1, 2) == 11  # the short last batch is kept on one rank
+    # 11 blocks over 2 ranks x 1 worker: rank 0 gets 6, rank 1 gets 5.
+    assert [T.batches_per_rank(101, 10, r, 2, 1) for r in (0, 1)] == [6, 5]
+    assert T.steps_per_epoch(101, 10, 2, 1) == 5
+
+
+def test_metrics_from_confusion():
+    m = T.Metrics(loss=0.5, confusion=[[8, 2], [1, 9]])
+    assert m.accuracy == pytest.approx(17 / 20)
+    assert m.recall(1) == pytest.approx(0.9) and m.recall(0) == pytest.approx(0.8)
+    assert T.Metrics(0.0, [[3, 0], [0, 0]]).as_dict()["sensitivity"] is None
+
+
+# --------------------------------------------------------------------------- training runs
+
+
+def test_short_run_learns_and_writes_its_files(tmp_path, capsys):
+    out = tmp_path / "run"
+    # Bright people and empty no-fall clips: learnable from a few hundred clips.
+    args = tiny(out, "dataset.epoch_size=192", "train.epochs=2", "train.lr=0.02", "train.val_size=64",
+                "train.test_size=64", "train.num_workers=2", "eval.batch_size=32", "shader.gain=1.0",
+                "motion.empty_ratio=1.0")
+    assert T.main(args) == 0
+    printed = capsys.readouterr().out
+    assert "train:" in printed and TINY_NET in printed  # the resolved config is printed ...
+    saved = T.load_config(out / "config.yaml")  # ... and saved, loadable
+    assert saved.train.model == TINY_NET and saved.shader.gain == 1.0
+    log = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    assert [r["epoch"] for r in log] == [0, 1]
+    for key in ("train_loss", "train_acc", "val_loss", "val_acc", "samples_per_s", "seconds"):
+        assert all(isinstance(r[key], float) for r in log), key
+    assert log[1]["train_loss"] < log[0]["train_loss"]
+    assert max(r["val_acc"] for r in log) > 0.6
+    test = json.loads((out / "test_metrics.json").read_text())
+    assert test["samples"] == 64 and sum(map(sum, test["confusion_matrix"])) == 64
+    assert test["accuracy"] > 0.6
+    for key in ("sensitivity", "specificity"):
+        assert 0.0 <= test[key] <= 1.0
+    best = torch.load(out / "best.pt", weights_only=True)
+    assert best["kind"] == "best" and best["best_val_acc"] == max(r["val_acc"] for r in log)
+    # best.pt's "model" loads as weights of the same model.
+    from thermalsynth_torch.models import build_model
+    build_model(TINY_NET, 2, 3, weights=out / "best.pt")
+
+
+def test_resume_continues_the_same_stream_exactly(tmp_path, monkeypatch):
+    # 3 steps per epoch, 2 workers; stopping after 4 steps leaves epoch 1 at step 1,
+    # an odd step with two workers (the restart must shift which worker goes first).
+    common = ("dataset.epoch_size=48", "train.num_workers=2", "train.lr=0.01")
+    monkeypatch.setenv(T.DEBUG_ENV, str(tmp_path / "dbg_full"))
+    assert T.main(tiny(tmp_path / "full", *common)) == 0
+    monkeypatch.setenv(T.DEBUG_ENV, str(tmp_path / "dbg_part"))
+    assert T.main(tiny(tmp_path / "part", *common) + ["--stop-after-steps", "4"]) == 0
+    ck = torch.load(tmp_path / "part" / "last.pt", weights_only=True)
+    assert (ck["epoch"], ck["step"], ck["sample_position"]) == (1, 1, 48 + 16)
+    assert {"model", "optimizer", "rng", "config", "best_val_acc", "position"} <= set(ck)
+    monkeypatch.setenv(T.DEBUG_ENV, str(tmp_path / "dbg_resumed"))
+    assert T.main(["--resume", str(tmp_path / "part" / "last.pt"), f"train.out_dir={tmp_path / 'resumed'}"]) == 0
+
+    full = debug_record(tmp_path / "dbg_full")["train"]
+    part = debug_record(tmp_path / "dbg_part")["train"]
+    resumed = debug_record(tmp_path / "dbg_resumed")["train"]
+    assert len(full) == 6 and len(part) == 4 and len(resumed) == 2
+    assert [s["indices"] for s in part] == [s["indices"] for s in full[:4]]
+    # The first batch after resume is the one the uninterrupted run saw next: same indices, same pixels ...
+    assert resumed[0]["indices"] == full[4]["indices"] == list(range(64, 80))
+    assert resumed[0]["clip_sum"] == full[4]["clip_sum"]
+    assert [s["indices"] for s in resumed] == [s["indices"] for s in full[4:]]
+    # ... and the same model state: losses and final weights match.
+    assert [s["loss"] for s in resumed] == pytest.approx([s["loss"] for s in full[4:]], rel=1e-5)
+    a = torch.load(tmp_path / "full" / "last.pt", weights_only=True)["model"]
+    b = torch.load(tmp_path / "resumed" / "last.pt", weights_only=True)["model"]
+    for k in a:
+        torch.testing.assert_close(b[k], a[k], rtol=1e-5, atol=1e-6, msg=k)
+
+
+def test_ddp_two_processes_on_gloo(tmp_path):
+    out, dbg = tmp_path / "ddp", tmp_path / "dbg"
+    env = {**os.environ, T.DEBUG_ENV: str(dbg), "PYTHONPATH": os.pathsep.join([str(TESTS), str(REPO)]),
+           "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+           str(REPO / "train.py"), *tiny(out, "dataset.epoch_size=64", "train.batch_size=8", "train.epochs=1",
+                                         "train.val_size=16", "train.test_size=16",
+                                         "eval.batch_size=8")]
+    r = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    ck = torch.load(out / "last.pt", weights_only=True)
+    assert ck["world_size"] == 2 and ck["epoch"] == 1 and len(ck["rng"]) == 2
+    assert (out / "best.pt").is_file() and (out / "test_metrics.json").is_file()
+    assert json.loads((out / "test_metrics.json").read_text())["samples"] == 16
+    ranks = [debug_record(dbg, r) for r in (0, 1)]
+    seen = [[i for s in rec["train"] for i in s["indices"]] for rec in ranks]
+    assert len(seen[0]) == len(seen[1]) == 32  # 4 steps of 8 on each rank
+    assert not set(seen[0]) & set(seen[1])
+    assert sorted(seen[0] + seen[1]) == list(range(64))
+    val = [set(rec["val"]) for rec in ranks]
+    assert not val[0] & val[1] and val[0] | val[1] == set(range(16))
+    assert r.stdout.count("train:\n") == 1  # only rank 0 prints the config
+
+
+# --------------------------------------------------------------------------- inputs that cannot work
+
+
+@pytest.mark.parametrize("override,names", [
+    ("train.model=no_such_model", ["train.model", "no_such_model"]),
+    ("train.model=no_such_pkg.factory", ["train.model", "no_such_pkg"]),
+    ("train.weights={missing}", ["train.weights", "missing.pt"]),
+    ("background.source=folder background.path={empty}", ["background.path", "empty_bg"]),
+    ("train.device=cuda:7", ["train.device"]),
+])
+def test_bad_input_exits_2_before_training(tmp_path, capsys, override, names):
+    (tmp_path / "empty_bg").mkdir()
+    extra = override.format(missing=tmp_path / "missing.pt", empty=tmp_path / "empty_bg").split()
+    assert T.main(tiny(tmp_path / "run", *extra)) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("train.py: error:"), err
+    for name in names:
+        assert name in err
+    assert not (tmp_path / "run" / "last.pt").exists()
+
+
+def test_cli_exit_code_and_message(tmp_path):
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), str(REPO)])}
+    for args, name in ((tiny(tmp_path / "run", "train.model=no_such_model"), "train.model"),
+                       (["--config", str(tmp_path / "nope.yaml")], "nope.yaml"),
+                       (["train.lr=-1"], "train.lr"),
+                       (["--resume", str(tmp_path / "nope.pt")], "nope.pt")):
+        r = subprocess.run([sys.executable, str(REPO / "train.py"), *args], cwd=tmp_path, env=env,
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2, (args, r.stderr)
+        assert name in r.stderr.strip().splitlines()[-1]
+
+
+def test_resume_refuses_a_changed_batch_size(tmp_path, capsys):
+    ck = tmp_path / "last.pt"
+    torch.save({"format": T.CHECKPOINT_FORMAT, "kind": "last", "config": T.load_config().to_dict()}, ck)
+    assert T.main(["--resume", str(ck), "train.batch_size=8"]) == 2
+    assert "train.batch_size" in capsys.readouterr().err
