@@ -102,6 +102,11 @@ from typing import Mapping, Sequence
 import numpy as np
 import torch
 
+# The pose convention is shared with the motions: one definition of the joints,
+# the rest-pose arm angles and the sign helpers.
+from .motion import (ARM_HANG_DEG, ELBOW_REST_DEG, JOINTS, elbow_bend, hip_flex, knee_bend,  # noqa: F401
+                     shoulder_abduct, shoulder_flex, spine_bend)
+
 Pose = dict[str, tuple[float, float, float]]
 
 PARTS: tuple[str, ...] = (
@@ -109,12 +114,7 @@ PARTS: tuple[str, ...] = (
 )
 """Body part names; a part's id is its index (``vertex_part``, ``face_part``)."""
 
-JOINTS: tuple[str, ...] = (
-    "spine", "chest", "neck",
-    "l_shoulder", "r_shoulder", "l_elbow", "r_elbow",
-    "l_hip", "r_hip", "l_knee", "r_knee", "l_ankle", "r_ankle",
-)
-"""The joints a :data:`Pose` may rotate."""
+
 
 JOINT_BONES: dict[str, str] = {
     "spine": "spine03",  # lumbar: bends the whole trunk above the navel
@@ -149,12 +149,6 @@ keep the full mesh (and its toes)."""
 
 PHENOTYPE_FIELDS: tuple[str, ...] = ("gender", "age", "muscle", "weight", "height", "proportions")
 """anny's default phenotype labels, in anny's order."""
-
-ARM_HANG_DEG = 6.0
-"""Rest pose: angle of each upper arm from the vertical, outwards (degrees)."""
-
-ELBOW_REST_DEG = 12.0
-"""Rest pose: elbow flexion, forearm forward (degrees; anny's A-pose has ~43)."""
 
 # anny's shape calibration (data/shape_calibration/{boys,girls}.pth,
 # morphological_age_mapping): anny age value -> morphological age in years.
@@ -309,50 +303,6 @@ def sample_phenotype(
 
 
 # --------------------------------------------------------------------------- poses
-
-
-def knee_bend(angle: float) -> tuple[float, float, float]:
-    """Knee flexion by ``angle`` rad (> 0 natural: foot goes backward, -Y, and up); either side."""
-    return (-float(angle), 0.0, 0.0)
-
-
-def hip_flex(angle: float) -> tuple[float, float, float]:
-    """Hip flexion by ``angle`` rad (> 0: thigh swings forward, +Y); either side."""
-    return (float(angle), 0.0, 0.0)
-
-
-def shoulder_flex(angle: float) -> tuple[float, float, float]:
-    """Shoulder flexion by ``angle`` rad (> 0: arm swings forward and up; pi/2 = horizontal)."""
-    return (float(angle), 0.0, 0.0)
-
-
-def shoulder_abduct(angle: float, side: str) -> tuple[float, float, float]:
-    """Shoulder abduction by ``angle`` rad (> 0: arm sideways and up) for ``side`` "l" or "r"."""
-    return (0.0, _side_sign(side) * float(angle), 0.0)
-
-
-def elbow_bend(angle: float) -> tuple[float, float, float]:
-    """Extra elbow flexion by ``angle`` rad (> 0: forearm forward/up); either side.
-
-    The rest pose already has :data:`ELBOW_REST_DEG` of flexion; a fully
-    straight arm is ``elbow_bend(-math.radians(ELBOW_REST_DEG))``.
-    """
-    return (float(angle), 0.0, 0.0)
-
-
-def spine_bend(angle: float) -> tuple[float, float, float]:
-    """Trunk flexion by ``angle`` rad (> 0: bend forward) at "spine", "chest" or "neck"."""
-    return (-float(angle), 0.0, 0.0)
-
-
-def _side_sign(side: str) -> float:
-    """+1 for the left side, -1 for the right side."""
-    key = str(side).lower()
-    if key in ("l", "left"):
-        return 1.0
-    if key in ("r", "right"):
-        return -1.0
-    raise ValueError(f"side must be 'l'/'left' or 'r'/'right', got {side!r}")
 
 
 def pose_array(pose: Mapping[str, Sequence[float]]) -> np.ndarray:
