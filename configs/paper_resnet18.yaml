@@ -13,7 +13,7 @@ train:
   epochs: 20
   val_size: 34596
   test_size: 2000
-  num_workers: 8
+  num_workers: 8             # loader workers rendering clips: about one per free CPU core
   device: auto
   out_dir: runs/paper_resnet18
 dataset:

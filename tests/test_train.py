@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -168,6 +169,22 @@ def test_resume_continues_the_same_stream_exactly(tmp_path, monkeypatch):
     b = torch.load(tmp_path / "resumed" / "last.pt", weights_only=True)["model"]
     for k in a:
         torch.testing.assert_close(b[k], a[k], rtol=1e-5, atol=1e-6, msg=k)
+
+
+def test_sigterm_finishes_the_step_and_writes_a_mid_epoch_checkpoint(tmp_path, monkeypatch):
+    real_step = T.Trainer.step
+
+    def step(self, x, y):  # the signal arrives in the middle of the second step
+        if self.pos.step == 1:
+            os.kill(os.getpid(), signal.SIGTERM)
+        real_step(self, x, y)
+
+    monkeypatch.setattr(T.Trainer, "step", step)
+    before = signal.getsignal(signal.SIGTERM)
+    assert T.main(tiny(tmp_path / "run", "dataset.epoch_size=64", "train.epochs=1")) == 128 + signal.SIGTERM
+    assert signal.getsignal(signal.SIGTERM) is before  # handlers restored
+    ck = torch.load(tmp_path / "run" / "last.pt", weights_only=True)
+    assert (ck["epoch"], ck["step"], ck["sample_position"]) == (0, 2, 32)
 
 
 def test_ddp_two_processes_on_gloo(tmp_path):

@@ -18,20 +18,23 @@ accuracy), ``log.jsonl`` (one line per epoch), ``test_metrics.json``, and
 TensorBoard events under ``tb/`` when ``torch.utils.tensorboard`` imports.
 
 Exit codes: 0 done, 2 an input that cannot work (a one-line message naming the
-key or file, printed before training starts), 130 interrupted (a mid-epoch
-``last.pt`` is written first, single process only).
+key or file, printed before training starts), 130 / 143 stopped by SIGINT /
+SIGTERM (single process: the step in progress completes and a mid-epoch
+``last.pt`` is written first).
 """
 from __future__ import annotations
 
 import argparse
-import collections
 import contextlib
 import dataclasses
 import datetime
 import json
 import math
 import os
+import shutil
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any, Iterator, Sequence
@@ -144,8 +147,9 @@ class ClipStream(ThermalSynthDataset):
     def _sample_here(self, index: int) -> tuple[Tensor, Tensor]:
         if get_worker_info() is not None:
             return self.sample(index)
-        # In the training process (num_workers 0) torch's thread pool makes the
-        # small per-sample ops several times slower, not faster: one thread.
+        # In the training process (num_workers 0): the per-sample ops are too
+        # small to gain from a second thread (35 ms either way on the 2-core
+        # dev machine), and on shared cores OpenMP's spinning made them 5x slower.
         with torch_threads(1):
             return self.sample(index)
 
@@ -172,6 +176,30 @@ def make_loader(stream: ClipStream, cfg: Config, device: torch.device) -> DataLo
     return DataLoader(stream, batch_size=stream.block, num_workers=nw, pin_memory=device.type == "cuda",
                       generator=torch.Generator().manual_seed(cfg.seed),
                       multiprocessing_context="fork" if nw > 0 else None)
+
+
+# --------------------------------------------------------------------------- a small model
+
+
+def small_cnn(num_classes: int = 2, in_channels: int = 3, width: int = 8) -> nn.Module:
+    """A small batch-normalised CNN for CPU runs (``train.model:
+    thermalsynth_torch.train:small_cnn``, configs/quick.yaml).
+
+    Four 3x3 conv-BN-ReLU stages, the first at full resolution (a fallen
+    person can be a dozen pixels), and a global *max* pool: a fall is a small
+    local event that an average over the whole water region would dilute.
+    Measured on 4,800 default clips, two passes, SGD lr 5e-3, batch 32: width
+    8 (16k parameters, 270 training samples/s on 2 cores) reached 0.84
+    validation accuracy, as did width 16 (61k, 126 samples/s), where AlexNet
+    and ResNet-18 at lr 1e-3..1e-2 were still at chance after one pass.
+    """
+    def stage(i: int, o: int) -> list[nn.Module]:
+        return [nn.Conv2d(i, o, 3, padding=1, bias=False), nn.BatchNorm2d(o), nn.ReLU(inplace=True)]
+
+    w = width
+    return nn.Sequential(*stage(in_channels, w), nn.MaxPool2d(2), *stage(w, 2 * w), nn.MaxPool2d(2),
+                         *stage(2 * w, 4 * w), nn.MaxPool2d(2), *stage(4 * w, 4 * w),
+                         nn.AdaptiveMaxPool2d(1), nn.Flatten(), nn.Linear(4 * w, num_classes))
 
 
 # --------------------------------------------------------------------------- distributed
@@ -253,17 +281,18 @@ def setup_distributed(cfg: Config) -> Dist:
 # --------------------------------------------------------------------------- checks before training
 
 
-def check_model(cfg: Config) -> FallDetector:
+def check_model(cfg: Config, load_weights: bool = True) -> FallDetector:
     """Build the model of ``train.model`` (and ``train.weights``) or fail clearly."""
     tc = cfg.train
-    if tc.weights is not None and not Path(tc.weights).is_file():
-        raise SetupError(f"train.weights: file {tc.weights!r} does not exist")
+    weights = tc.weights if load_weights else None
+    if weights is not None and not Path(weights).is_file():
+        raise SetupError(f"train.weights: file {weights!r} does not exist")
     try:
-        return build_model(tc.model, tc.num_classes, cfg.clip.n_frames, tc.weights)
+        return build_model(tc.model, tc.num_classes, cfg.clip.n_frames, weights)
     except FileNotFoundError as e:
         raise SetupError(f"train.weights: {e}") from None
     except ValueError as e:
-        key = "train.weights" if "weights" in str(e) and tc.weights else "train.model"
+        key = "train.weights" if "weights" in str(e) and weights else "train.model"
         raise SetupError(f"{key}: {one_line(e)}") from None
     except Exception as e:  # a user factory may fail in any way; name the key
         raise SetupError(f"train.model: {tc.model!r} failed to build: {type(e).__name__}: {one_line(e)}") from None
@@ -321,11 +350,14 @@ class EvalSet:
     enough (:data:`VAL_IN_MEMORY_MAX_BYTES`), else regenerated on every pass.
     Either way the model sees the same 8-bit-quantised clips."""
 
-    def __init__(self, cfg: Config, split: str, num_samples: int, d: Dist, batch_size: int) -> None:
+    def __init__(self, cfg: Config, split: str, num_samples: int, d: Dist, batch_size: int,
+                 keep: bool | None = None) -> None:
+        """``keep``: hold the clips in memory (None: when they fit in
+        :data:`VAL_IN_MEMORY_MAX_BYTES`; False for a set read once)."""
         self.cfg, self.split, self.num_samples, self.d, self.batch_size = cfg, split, num_samples, d, batch_size
         per_rank = math.ceil(num_samples / d.world)
         self.nbytes = per_rank * cfg.clip.n_frames * cfg.warp.height * cfg.warp.width
-        self.in_memory = self.nbytes <= VAL_IN_MEMORY_MAX_BYTES
+        self.in_memory = self.nbytes <= VAL_IN_MEMORY_MAX_BYTES if keep is None else keep
         self._cache: list[tuple[Tensor, Tensor, Tensor]] | None = None
 
     def _stream(self) -> Iterator[tuple[Tensor, Tensor, Tensor]]:
@@ -560,7 +592,7 @@ class Trainer:
     """One training run (or its continuation) on this rank."""
 
     def __init__(self, cfg: Config, d: Dist, model: FallDetector, resume: dict | None = None,
-                 stop_after_steps: int | None = None) -> None:
+                 stop_after_steps: int | None = None, resume_path: str | None = None) -> None:
         tc = cfg.train
         self.cfg, self.d, self.tc = cfg, d, tc
         self.out = Path(tc.out_dir)
@@ -576,11 +608,15 @@ class Trainer:
         self.best_val_acc, self.best_epoch = -1.0, -1
         self.stop_after_steps = stop_after_steps
         self.run_steps = 0  # steps done by this process (for --stop-after-steps)
+        self.signal = 0  # a stop signal received during the epoch (single process)
+        self._sums = torch.zeros(3, dtype=torch.float64, device=d.device)  # loss sum, correct, samples
         self.log = RunLog(self.out, d.main)
         self.debug: dict | None = {"rank": d.rank, "world": d.world, "train": []} \
             if os.environ.get(DEBUG_ENV) else None
         if resume is not None:
             self._restore(resume)
+            if d.main and resume_path is not None:
+                self._carry_best(Path(resume_path).parent)
         self.net: nn.Module = self.model
         if d.on:
             self.net = nn.parallel.DistributedDataParallel(
@@ -607,6 +643,15 @@ class Trainer:
         self.best_val_acc, self.best_epoch = ck["best_val_acc"], ck["best_epoch"]
         states = ck["rng"]
         set_rng_state(states[d.rank] if len(states) == d.world else states[0], d.device)
+
+    def _carry_best(self, old_dir: Path) -> None:
+        """A resumed run writing to a new ``train.out_dir`` starts from the old
+        run's best.pt: the best model so far may be from before the resume."""
+        src, dst = old_dir / "best.pt", self.out / "best.pt"
+        if src.is_file() and not dst.exists() and src.resolve() != dst.resolve():
+            self.out.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src, dst.with_name(".best.pt.tmp"))
+            os.replace(dst.with_name(".best.pt.tmp"), dst)
 
     def checkpoint(self, kind: str, **extra: Any) -> dict:
         """The checkpoint dict (``kind`` "last": resumable, "best": model only).
@@ -653,25 +698,55 @@ class Trainer:
                      f"{self.steps} steps of {tc.batch_size} per rank each; validation {tc.val_size} samples "
                      f"({'in memory' if self.val.in_memory else 'regenerated each time'}, "
                      f"{self.val.nbytes / 2**20:.0f} MiB per rank)")
+        if tc.amp and not self.amp:
+            self.log.say(f"train.amp: ignored on {d.device} (float16 autocast is for CUDA)")
         if self.pos.epoch < tc.epochs:
             self.val.generate("val set (once)")
             if self.debug is not None:
                 self.debug["val"] = self.val.indices()
         while self.pos.epoch < tc.epochs:
-            finished = self.train_epoch()
+            with self.stop_signals():
+                finished = self.train_epoch()
             if finished:
                 self.end_epoch()
-            if self.stopping():
+            elif not (self.stopping() or self.signal):  # pragma: no cover - the stream's contract
+                raise RuntimeError(f"the training stream of epoch {self.pos.epoch} ended after {self.pos.step} "
+                                   f"of {self.steps} steps")
+            if self.stopping() or self.signal:
                 if not finished:
                     self.save_last()
-                self.log.say(f"stopped after {self.run_steps} steps at epoch {self.pos.epoch} step "
+                why = f"signal {signal.Signals(self.signal).name}" if self.signal else "--stop-after-steps"
+                self.log.say(f"stopped ({why}) after {self.run_steps} steps, at epoch {self.pos.epoch} step "
                              f"{self.pos.step}; continue with --resume {self.out / 'last.pt'}")
                 self.write_debug()
-                return EXIT_OK
+                self.log.close()
+                return 128 + self.signal if self.signal else EXIT_OK
         self.write_debug()
         self.test()
         self.log.close()
         return EXIT_OK
+
+    @contextlib.contextmanager
+    def stop_signals(self) -> Iterator[None]:
+        """Single process: SIGINT/SIGTERM end the epoch after the current step,
+        and :meth:`run` writes a mid-epoch last.pt (a second Ctrl-C aborts).
+        Under DDP the default handlers stay: ranks would see the signal at
+        different steps and could not agree on one checkpoint."""
+        if self.d.on or threading.current_thread() is not threading.main_thread():
+            yield
+            return
+
+        def handler(signum: int, frame: Any) -> None:
+            if self.signal:
+                raise KeyboardInterrupt
+            self.signal = signum
+
+        before = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield
+        finally:
+            for s, h in before.items():
+                signal.signal(s, h)
 
     def stopping(self) -> bool:
         """``--stop-after-steps`` reached (all ranks agree: they step together)."""
@@ -679,7 +754,8 @@ class Trainer:
 
     def train_epoch(self) -> bool:
         """The rest of the current epoch; False when stopped early by
-        ``--stop-after-steps`` (the caller writes the mid-epoch checkpoint)."""
+        ``--stop-after-steps`` or a signal (the caller writes the mid-epoch
+        checkpoint)."""
         d, tc, pos = self.d, self.tc, self.pos
         stream = ClipStream(self.cfg, "train", self.cfg.dataset.epoch_size, tc.batch_size, d.rank, d.world,
                             start_batch=pos.step)
@@ -688,47 +764,53 @@ class Trainer:
         per_step = tc.batch_size * d.world
         bar = progress(total=self.steps * per_step, desc=f"epoch {pos.epoch}", main=d.main,
                        initial=pos.step * per_step)
-        window: collections.deque = collections.deque(maxlen=tc.log_every)
         t_prev = time.perf_counter()
         try:
-            for x, y, idx in make_loader(stream, self.cfg, d.device):
+            for x, y, idx in self._batches(make_loader(stream, self.cfg, d.device)):
                 if pos.step >= self.steps:
                     break  # this rank has a batch more than the smallest rank
                 t_data = time.perf_counter()
                 pos.data_wait_s += t_data - t_prev
-                loss, correct = self.step(x, y)
+                self.step(x, y)
                 if self.debug is not None:
+                    loss_sum, _, n = self.flush()
                     self.debug["train"].append({"epoch": pos.epoch, "step": pos.step, "indices": idx.tolist(),
-                                                "clip_sum": float(x.double().sum()), "loss": loss})
+                                                "clip_sum": float(x.double().sum()), "loss": loss_sum / n})
                 pos.step += 1
                 pos.global_step += 1
                 self.run_steps += 1
-                pos.loss_sum += loss * len(y)
-                pos.correct += correct
-                pos.seen += len(y)
-                window.append((loss * len(y), correct, len(y)))
                 t_now = time.perf_counter()
                 pos.seconds += t_now - t_prev
                 t_prev = t_now
                 bar.update(len(y) * d.world)
                 if pos.step % tc.log_every == 0 or pos.step == self.steps:
-                    n = sum(w[2] for w in window)
-                    bar.set_postfix(loss=f"{sum(w[0] for w in window) / n:.4f}",
-                                    acc=f"{sum(w[1] for w in window) / n:.3f}")
+                    loss_sum, correct, n = self.flush()
+                    if n:  # means over the steps since the last update
+                        bar.set_postfix(loss=f"{loss_sum / n:.4f}", acc=f"{correct / n:.3f}")
                 if self.stopping() and pos.step < self.steps:
-                    return False
-        except KeyboardInterrupt:
-            bar.close()
-            if not d.on:  # under DDP the other ranks are not here to agree on a checkpoint
-                self.save_last()
-                self.log.say(f"interrupted at epoch {pos.epoch} step {pos.step}; wrote {self.out / 'last.pt'}")
-            raise
+                    break
         finally:
             bar.close()
-        return True
+        self.flush()
+        return pos.step >= self.steps
 
-    def step(self, x: Tensor, y: Tensor) -> tuple[float, int]:
-        """One SGD step; returns the batch's mean loss and correct count."""
+    def _batches(self, loader: DataLoader) -> Iterator[tuple[Tensor, Tensor, Tensor]]:
+        """The loader's batches, ending early once a stop signal arrived (the
+        step in progress completes first, so the checkpoint is consistent)."""
+        it = iter(loader)
+        while not self.signal:
+            try:
+                batch = next(it)
+            except StopIteration:
+                return
+            except Exception:
+                if self.signal:  # Ctrl-C reached the workers too: the loader reports them dead
+                    return
+                raise
+            yield batch
+
+    def step(self, x: Tensor, y: Tensor) -> None:
+        """One SGD step; its loss and correct count go to the running sums."""
         d = self.d
         x = prepare(x.to(d.device, non_blocking=True), self.tc.channels_last)
         y = y.to(d.device, non_blocking=True)
@@ -739,7 +821,19 @@ class Trainer:
         self.scaler.scale(loss).backward()
         self.scaler.step(self.opt)
         self.scaler.update()
-        return float(loss.detach()), int((logits.detach().argmax(1) == y).sum())
+        # Summed on the device: reading them back every step would make CUDA wait.
+        self._sums += torch.stack([loss.detach() * len(y), (logits.detach().argmax(1) == y).sum().float(),
+                                   torch.tensor(float(len(y)), device=d.device)])
+
+    def flush(self) -> tuple[float, int, int]:
+        """Move the device-side running sums into :attr:`pos`; returns them
+        (loss sum, correct, samples since the last flush)."""
+        loss_sum, correct, n = self._sums.tolist()
+        self._sums.zero_()
+        self.pos.loss_sum += loss_sum
+        self.pos.correct += int(correct)
+        self.pos.seen += int(n)
+        return loss_sum, int(correct), int(n)
 
     def end_epoch(self) -> None:
         """Validate, keep the best model, write last.pt and the epoch's log line."""
@@ -782,7 +876,7 @@ class Trainer:
             return
         ck = torch.load(best, map_location="cpu", weights_only=True)
         self.model.backbone.load_state_dict(ck["model"])
-        data = EvalSet(self.cfg, "test", tc.test_size, d, self.cfg.eval.batch_size)
+        data = EvalSet(self.cfg, "test", tc.test_size, d, self.cfg.eval.batch_size, keep=False)
         m = evaluate(self.model, data, d, self.amp, tc.channels_last, desc="test")
         out = {"split": "test", "checkpoint": str(best), "best_epoch": ck["epoch"],
                "best_val_acc": ck["best_val_acc"], **m.as_dict()}
@@ -878,8 +972,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if int(os.environ.get("RANK", 0)) == 0:
             print(config_yaml(cfg), end="", flush=True)
         d = setup_distributed(cfg)
-        model = agree(d, lambda: prepare_run(cfg, d))
-        trainer = Trainer(cfg, d, model, resume=ck, stop_after_steps=args.stop_after_steps)
+        model = agree(d, lambda: prepare_run(cfg, d, load_weights=ck is None))
+        trainer = Trainer(cfg, d, model, resume=ck, stop_after_steps=args.stop_after_steps,
+                          resume_path=args.resume)
         if d.main:
             atomic_write_text(config_yaml(cfg), Path(cfg.train.out_dir) / "config.yaml")
     except (SetupError, ConfigError) as e:
@@ -894,10 +989,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         cleanup(d)
 
 
-def prepare_run(cfg: Config, d: Dist) -> FallDetector:
-    """Seed, build the model and (rank 0) check the data source."""
+def prepare_run(cfg: Config, d: Dist, load_weights: bool = True) -> FallDetector:
+    """Seed, build the model and (rank 0) check the data source.
+    ``load_weights`` False: a resumed run takes its weights from the checkpoint."""
     torch.manual_seed(cfg.seed)  # identical initial weights on every rank (DDP also broadcasts rank 0's)
-    model = check_model(cfg)
+    model = check_model(cfg, load_weights)
     torch.manual_seed(cfg.seed * 1000 + d.rank + 1)  # but dropout masks differ per rank
     if d.main:
         check_data(cfg)  # one sample is enough: every rank reads the same config and files
@@ -908,12 +1004,16 @@ def agree(d: Dist, fn):
     """Run ``fn`` on every rank; when it fails on any rank with a
     :class:`SetupError`, raise that error on every rank (instead of leaving
     the others waiting at the next collective)."""
-    result, error = None, None
+    result, error, crash = None, None, None
     try:
         result = fn()
     except SetupError as e:
         error = str(e)
+    except Exception as e:  # a bug, not an input: this rank re-raises it, the others stop too
+        error, crash = f"rank {d.rank} failed while preparing: {type(e).__name__}: {one_line(e)}", e
     errors = [e for e in d.gather(error) if e is not None]
+    if crash is not None:
+        raise crash
     if errors:
         raise SetupError(errors[0])
     return result
