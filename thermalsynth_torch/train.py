@@ -227,10 +227,10 @@ class Dist:
             dist.barrier()
 
     def sum(self, t: Tensor) -> Tensor:
-        """Sum over ranks (in place on a copy on this rank's device)."""
+        """Sum over ranks (of a copy on this rank's device; ``t`` is left alone)."""
         if not self.on:
             return t
-        t = t.to(self.device)
+        t = t.to(self.device, copy=True)
         dist.all_reduce(t)
         return t.cpu()
 
