@@ -141,18 +141,19 @@ def contact_sheet(samples: list[dict], polygon) -> np.ndarray:
         h = full.shape[0]
         tiles = [full]
         for f in warped:
-            tiles.append(_pad_to(cv2.cvtColor(f, cv2.COLOR_GRAY2BGR), h))
+            tiles.append(pad_tile(cv2.cvtColor(f, cv2.COLOR_GRAY2BGR), h))
         if len(warped) >= 3:
-            tiles.append(_pad_to(np.ascontiguousarray(warped[:3][::-1].transpose(1, 2, 0)), h))
+            tiles.append(pad_tile(np.ascontiguousarray(warped[:3][::-1].transpose(1, 2, 0)), h))
         rows.append(np.concatenate(tiles, axis=1))
     width = max(r.shape[1] for r in rows)
     rows = [np.pad(r, ((0, 4), (0, width - r.shape[1]), (0, 0))) for r in rows]
     return np.concatenate(rows, axis=0)
 
 
-def _pad_to(img: np.ndarray, h: int) -> np.ndarray:
-    out = np.zeros((h, img.shape[1] + 6, 3), np.uint8)
-    out[: img.shape[0], 6:] = img[:h]
+def pad_tile(img: np.ndarray, h: int, gap: int = 6) -> np.ndarray:
+    """A BGR tile ``img`` placed on a black ``h``-row canvas after a ``gap``-pixel margin."""
+    out = np.zeros((h, img.shape[1] + gap, 3), np.uint8)
+    out[: img.shape[0], gap:] = img[:h]
     return out
 
 

@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from .config import ConfigError, load_config
+from .demo import pad_tile
 
 
 def _full_frames(ds, index: int):
@@ -49,16 +50,10 @@ def _tile(full: np.ndarray, warped: np.ndarray, meta: dict, polygon) -> np.ndarr
     w8 = (np.clip(warped, 0, 1) * 255).astype(np.uint8)
     tiles = [f0]
     for f in w8:
-        tiles.append(_pad(cv2.cvtColor(f, cv2.COLOR_GRAY2BGR), h))
+        tiles.append(pad_tile(cv2.cvtColor(f, cv2.COLOR_GRAY2BGR), h, gap=4))
     if len(w8) >= 3:
-        tiles.append(_pad(np.ascontiguousarray(w8[:3][::-1].transpose(1, 2, 0)), h))
+        tiles.append(pad_tile(np.ascontiguousarray(w8[:3][::-1].transpose(1, 2, 0)), h, gap=4))
     return np.concatenate(tiles, axis=1)
-
-
-def _pad(img: np.ndarray, h: int) -> np.ndarray:
-    out = np.zeros((h, img.shape[1] + 4, 3), np.uint8)
-    out[: img.shape[0], 4:] = img[:h]
-    return out
 
 
 def _gif(path: Path, full: np.ndarray, warped: np.ndarray, polygon, duration_ms: int) -> None:
