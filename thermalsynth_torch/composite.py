@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from torch import Tensor
 
+from .checks import require_finite
+
 
 def screen_composite(fg: Tensor, bg: Tensor, white: float = 255.0) -> Tensor:
     """Eq. 5, ``C = 255 - (255 - F)(255 - B) / 255``, element-wise.
@@ -10,5 +12,8 @@ def screen_composite(fg: Tensor, bg: Tensor, white: float = 255.0) -> Tensor:
     ``fg`` and ``bg`` are broadcastable tensors in [0, ``white``] (8-bit levels
     by default). ``F = 0`` gives ``B`` exactly for integer-valued ``B``;
     ``F = white`` gives ``white``. The mode never darkens: ``C >= max(F, B)``.
+    NaN or Inf in either input raises :class:`~thermalsynth_torch.checks.NonFiniteError`.
     """
+    require_finite("screen_composite fg", fg)
+    require_finite("screen_composite bg", bg)
     return white - (white - fg) * (white - bg) / white

@@ -181,6 +181,9 @@ class ThermalSynthDataset(IterableDataset):
         st = self._worker()
         rng = np.random.default_rng(self.sample_seed(index))
         clip, label, meta = render_sample(self.config, st, rng, seed=index)
+        if not np.isfinite(clip).all():  # every stage checks its inputs: this is the last line of defence
+            raise RuntimeError(f"sample {index} of split {self.split!r} (seed {self.sample_seed(index)}) holds "
+                               "NaN or Inf; please report it with the config")
         clip_t = torch.from_numpy(clip)
         label_t = torch.tensor(label, dtype=torch.int64)
         if self.return_meta:

@@ -28,6 +28,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from .checks import require_finite
+
 JPEG_BACKENDS = ("opencv", "kornia")
 BLOCK = 8
 
@@ -74,7 +76,11 @@ def jpeg_kornia(x: Tensor, quality: int = 5) -> Tensor:
 
 
 def jpeg_codec(x: Tensor, quality: int = 5, backend: str = "opencv") -> Tensor:
-    """JPEG encode/decode ``x`` ``(..., H, W)`` (8-bit levels) with ``backend``."""
+    """JPEG encode/decode ``x`` ``(..., H, W)`` (8-bit levels) with ``backend``.
+
+    NaN or Inf raise :class:`~thermalsynth_torch.checks.NonFiniteError` (libjpeg
+    would take NaN for level 0 and kornia would spread it over its 8x8 block)."""
+    require_finite("jpeg input", x)
     if backend == "opencv":
         return jpeg_opencv(x, quality)
     if backend == "kornia":

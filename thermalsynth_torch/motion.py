@@ -279,25 +279,55 @@ _FOOT = np.array([_KI[k] for k in FOOT_KEYPOINTS])
 # --------------------------------------------------------------------------- rotations
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    z = np.zeros(v.shape[:-1])
-    return np.stack([
-        np.stack([z, -v[..., 2], v[..., 1]], -1),
-        np.stack([v[..., 2], z, -v[..., 0]], -1),
-        np.stack([-v[..., 1], v[..., 0], z], -1),
-    ], -2)
+def _rotvec_to_matrix_one(x: float, y: float, z: float) -> np.ndarray:
+    """:func:`rotvec_to_matrix` of one vector in scalar arithmetic (numpy's per-call cost
+    dominates at this size)."""
+    th2 = x * x + y * y + z * z
+    if th2 < 1e-8:
+        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    else:
+        th = math.sqrt(th2)
+        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+    d = 1.0 - b * th2
+    bx, by, bz = b * x, b * y, b * z
+    return np.array([[d + bx * x, bx * y - a * z, bx * z + a * y],
+                     [bx * y + a * z, d + by * y, by * z - a * x],
+                     [bx * z - a * y, by * z + a * x, d + bz * z]])
 
 
 def rotvec_to_matrix(rotvec: np.ndarray | Sequence[float]) -> np.ndarray:
-    """Axis-angle vectors ``(..., 3)`` (radians) -> rotation matrices ``(..., 3, 3)`` (Rodrigues)."""
+    """Axis-angle vectors ``(..., 3)`` (radians) -> rotation matrices ``(..., 3, 3)`` (Rodrigues).
+
+    Written out element by element: this is the innermost call of motion
+    sampling (tens of thousands per second), where building the skew matrix
+    with ``np.stack`` cost three times as much. Below 1e-4 rad the Taylor
+    series of sin(t)/t and (1 - cos t)/t^2 keeps full float64 precision.
+    """
     v = np.asarray(rotvec, dtype=np.float64)
-    th = np.linalg.norm(v, axis=-1)[..., None, None]
-    k = _skew(v)
-    small = th < 1e-8
+    if v.shape == (3,):
+        return _rotvec_to_matrix_one(float(v[0]), float(v[1]), float(v[2]))
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    th2 = x * x + y * y + z * z
+    th = np.sqrt(th2)
+    small = th < 1e-4
     ths = np.where(small, 1.0, th)
-    a = np.where(small, 1.0, np.sin(ths) / ths)
-    b = np.where(small, 0.5, (1.0 - np.cos(ths)) / ths**2)
-    return np.eye(3) + a * k + b * (k @ k)
+    a = np.where(small, 1.0 - th2 / 6.0, np.sin(ths) / ths)
+    b = np.where(small, 0.5 - th2 / 24.0, (1.0 - np.cos(ths)) / (ths * ths))
+    # R = I + a K + b K^2 with K^2 = v v^T - |v|^2 I
+    out = np.empty(v.shape[:-1] + (3, 3))
+    bx, by, bz = b * x, b * y, b * z
+    ax, ay, az = a * x, a * y, a * z
+    d = 1.0 - b * th2
+    out[..., 0, 0] = d + bx * x
+    out[..., 1, 1] = d + by * y
+    out[..., 2, 2] = d + bz * z
+    out[..., 0, 1] = bx * y - az
+    out[..., 1, 0] = bx * y + az
+    out[..., 0, 2] = bx * z + ay
+    out[..., 2, 0] = bx * z - ay
+    out[..., 1, 2] = by * z - ax
+    out[..., 2, 1] = by * z + ax
+    return out
 
 
 def matrix_to_rotvec(matrix: np.ndarray) -> np.ndarray:
@@ -457,7 +487,9 @@ def _fk(pose_arr: np.ndarray, height: float) -> np.ndarray:
     for j, parent, pivot, children, offsets in _CHAIN_IDX:
         g = local[..., j, :, :] if parent is None else glob[parent] @ local[..., j, :, :]
         glob[j] = g
-        pts[..., children, :] = pts[..., pivot, None, :] + np.einsum("...ij,cj->...ci", g, offsets * height)
+        # (c, 3) @ (..., 3, 3)^T: the segment's rest offsets turned by g (matmul, not
+        # einsum: this loop runs ~30 times per sampled fall)
+        pts[..., children, :] = pts[..., pivot, None, :] + (offsets * height) @ np.swapaxes(g, -1, -2)
     return pts
 
 
@@ -1328,9 +1360,11 @@ def _build_fall(rng: np.random.Generator, p: MotionParams, h: float, *, t_leave:
             + np.stack([o for _, o, _ in states])[:, 2]
 
     # the COM crosses the edge before the release (topples) or in the straight-line flight
+    # Both event times are bisected to ~1 ms (8 and 5 halvings of their brackets): frames are
+    # 33-40 ms apart, and each step costs a pose and forward kinematics.
     if c0[0] < 0.0:
         lo, hi = 0.0, t_leave
-        for _ in range(14):
+        for _ in range(8):
             mid = (lo + hi) / 2
             r, o, _ = state(mid)
             lo, hi = (lo, mid) if float((r @ cb + o)[0]) < 0.0 else (mid, hi)
@@ -1355,7 +1389,7 @@ def _build_fall(rng: np.random.Generator, p: MotionParams, h: float, *, t_leave:
         # bisect the bracketing step, keeping the side where the body touches the water
         i = int(np.searchsorted(ts, t_contact))
         lo, hi = float(ts[max(i - 1, 0)]), float(ts[min(i, len(ts) - 1)])
-        for _ in range(10):
+        for _ in range(5):
             mid = (lo + hi) / 2
             lo, hi = (lo, mid) if lowest(np.array([mid]))[0] + drop < 0.0 else (mid, hi)
         t_contact = hi

@@ -425,6 +425,7 @@ class _LodModel:
         self.vertex_part = _readonly(_vertex_parts(self.model))
         self.face_part = _readonly(_face_parts(self.faces, self.vertex_part))
         self._rest_cache: OrderedDict[tuple[float, ...], _RestBody] = OrderedDict()
+        self._blend_z: tuple[torch.Tensor, torch.Tensor] | None = None
         self._lock = threading.Lock()
 
     # ---- per phenotype
@@ -443,13 +444,34 @@ class _LodModel:
                 self._rest_cache.popitem(last=False)
         return rest
 
-    def _build_rest(self, phenotype: Phenotype) -> _RestBody:
+    def _coefficients(self, phenotype: Phenotype) -> torch.Tensor:
         m = self.model
         values = torch.tensor([phenotype.values()], dtype=self.dtype, device=self.device)
         _, pheno, local, facial = m.get_tensor_inputs(None, values, None, None)
+        return m._get_phenotype_blendshape_coefficients(pheno, local, facial)
+
+    def rest_height(self, phenotype: Phenotype) -> float:
+        """Rest-pose height (metres) of ``phenotype``: the vertices' Z range,
+        blended on the Z coordinate alone (~1 ms instead of the ~4 ms of a
+        full rest body with its skeleton, which a measured phenotype that is
+        then redrawn or rendered at another LOD would never use). Equal to
+        :meth:`rest_body`'s ``height_m`` up to float32 rounding."""
+        with self._lock:
+            hit = self._rest_cache.get(phenotype.values())
+        if hit is not None:
+            return hit.height_m
+        if self._blend_z is None:
+            self._blend_z = (self.model.template_vertices[:, 2].contiguous(),
+                             self.model.blendshapes[:, :, 2].contiguous())
+        template_z, shapes_z = self._blend_z
+        z = template_z + self._coefficients(phenotype)[0] @ shapes_z
+        return float(z.max() - z.min())
+
+    def _build_rest(self, phenotype: Phenotype) -> _RestBody:
+        m = self.model
         # The phenotype's blend-shape coefficients and rest skeleton, once per
         # phenotype (anny's forward() would redo them for every call).
-        coeffs = m._get_phenotype_blendshape_coefficients(pheno, local, facial)
+        coeffs = self._coefficients(phenotype)
         rest = m.get_rest_model(coeffs)
         to_body = torch.as_tensor(_ANNY_TO_BODY, dtype=self.dtype, device=self.device)
         verts = rest["rest_vertices"][0] @ to_body.T
@@ -666,7 +688,7 @@ class BodyModel:
     def measure(self, phenotype: Phenotype) -> Phenotype:
         """``phenotype`` with ``height_m`` measured on the full-mesh rest pose (metres)."""
         with torch.no_grad():
-            height = _lod_model("default", self.device).rest_body(phenotype).height_m
+            height = _lod_model("default", self.device).rest_height(phenotype)
         return dataclasses.replace(phenotype, height_m=height)
 
     def vertex_part(self, lod: str | None = None) -> np.ndarray:

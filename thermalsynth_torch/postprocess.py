@@ -24,6 +24,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from .checks import require_finite
 from .composite import screen_composite
 from .jpeg import jpeg_foreground
 from .roi import Box, roi_box
@@ -117,6 +118,8 @@ def degrade_foreground(fg: Tensor, mask: Tensor, seed: Tensor | int = 0, blur_ke
     ``fg`` and ``mask`` are ``(B, T, H, W)``; a crop's blur halo must already be
     included by the caller (see :func:`degrade_and_composite`).
     """
+    require_finite("degrade_foreground fg", fg)
+    require_finite("degrade_foreground mask", mask)
     x = gaussian_blur(fg, blur_kernel, blur_sigma)
     x = noise_lerp(x, mask, noise_amount, seed, noise_low, noise_high, origin)
     # The support is the blurred foreground: the blur spreads the person one
@@ -146,6 +149,10 @@ def degrade_and_composite(fg: Tensor, mask: Tensor, bg: Tensor, seed: Tensor | i
         raise ValueError(
             f"fg, mask and bg must have one shape, got {tuple(fg.shape)}, {tuple(mask.shape)}, {tuple(bg.shape)}"
         )
+    # Checked here on the whole frame: the ROI path would skip a NaN outside
+    # the person's box and hand the caller a background that still holds it.
+    for name, t in (("fg", fg), ("mask", mask), ("bg", bg)):
+        require_finite(f"degrade_and_composite {name}", t)
     frame = (fg.shape[-2], fg.shape[-1])
     if not use_roi:
         return screen_composite(degrade_foreground(fg, mask, seed, **params), bg)

@@ -113,16 +113,39 @@ def water_box(scene) -> Box:
 # ------------------------------------------------------------------ the sample
 
 
-def _draw_motion(cfg, rng: np.random.Generator, kind: str):
-    """Phenotype and motion of one person (cheap: no skinning yet)."""
+# The "start" phase of a fall (onset, still on the quay) never has the centre
+# of mass off the quay in a 3-frame clip, so the label rule would redraw every
+# such draw: the dataset gives it no weight and keeps the mid-air : splash odds
+# of motion.MotionParams (0.5 : 0.3).
+FALL_PHASE_WEIGHTS = (0.0, 0.5, 0.3)
+
+
+def _draw_motion(cfg, rng: np.random.Generator, kind: str, phen):
+    """The motion of one person ``phen`` (cheap: no skinning yet)."""
     from .motion import MotionParams, sample_motion
-    from .people import sample_phenotype
 
     mc = cfg.motion
-    phen = sample_phenotype(rng)
     params = MotionParams(frame_interval_s=mc.frame_interval_s, drop_m=cfg.scene.drop_m,
-                          wall_batter_m=cfg.scene.wall_batter_m, quay_y_range=tuple(cfg.scene.quay_y_range))
-    return phen, sample_motion(kind, rng, params, cfg.clip.n_frames, phen.height_m)
+                          wall_batter_m=cfg.scene.wall_batter_m, quay_y_range=tuple(cfg.scene.quay_y_range),
+                          fall_phase_weights=FALL_PHASE_WEIGHTS)
+    return sample_motion(kind, rng, params, cfg.clip.n_frames, phen.height_m)
+
+
+SUBMERGED_MARGIN_M = 0.25
+"""How far (metres) the body surface may reach beyond its stick-figure keypoints
+(joint centres; the trunk is ~0.15 m deep, the skull ~0.1 m round the head
+point): :func:`stick_figure_submerged` leaves this much headroom."""
+
+
+def stick_figure_submerged(motion, drop_m: float) -> bool:
+    """True when every keypoint of every frame is more than :data:`SUBMERGED_MARGIN_M`
+    under the water surface (Z = -``drop_m``): the water hides the whole body,
+    so there is nothing to render (tests check the rendered mask is empty)."""
+    from .motion import keypoints_world
+
+    if not motion.person_present:
+        return False
+    return bool(keypoints_world(motion)[:, :, 2].max() < -drop_m - SUBMERGED_MARGIN_M)
 
 
 def _pose_person(cfg, st, kind: str, phen, motion) -> Person:
@@ -218,6 +241,72 @@ def person_geometry(person: Person) -> dict:
     return {"com_world": com, "min_z": min_z, "left_quay": left}
 
 
+@dataclasses.dataclass
+class PersonLayers:
+    """A person's rendered layers, full frame ``(T, H, W)``: ``albedo`` (T, 3, H, W)
+    in [0, 1], ``part`` ids (-1 off the person), ``mask`` in {0, 1} after the
+    near occluders; ``box`` is the aligned region they were rendered in."""
+
+    albedo: np.ndarray
+    part: np.ndarray
+    mask: np.ndarray
+    box: Box
+
+
+def person_layers(cfg, st, person: Person, occlusion: np.ndarray, rng: np.random.Generator) -> PersonLayers | None:
+    """Clothing drawn from ``rng`` and the person rendered in every frame; ``None``
+    (and no draw) when the projected box misses the water region, where nothing
+    of the person could reach the warped sample. ``occlusion``: bool (H, W)
+    near-occluder mask (pixels the person is hidden behind)."""
+    from .people import PARTS
+    from .render import projected_box
+
+    h, w = st.scene.frame_size
+    box = union_box([projected_box(st.scene.camera, v, (h, w), ROI_MARGIN_PX) for v in person.vertices_world])
+    if box is None or not _intersects(box, water_box(st.scene)):
+        return None
+    box = align_box(box, (h, w), JPEG_ALIGN)
+    albedo_parts = sample_clothing(rng, len(PARTS), PARTS)
+    albedo, part, mask = _render_person(st, person, albedo_parts, box)
+    mask *= ~occlusion
+    part[mask == 0] = -1
+    return PersonLayers(albedo, part, mask, box)
+
+
+def visible_water_px(layers: PersonLayers, st, cfg) -> int:
+    """Most person pixels inside the warped water region in any one frame."""
+    return int((_warp_frames(layers.mask, st, cfg) > 0.5).sum(axis=(1, 2)).max())
+
+
+def composite_person(cfg, st, frames: np.ndarray, layers: PersonLayers, rng: np.random.Generator, seed: int,
+                     timer: "_Timer | None" = None) -> np.ndarray:
+    """Shade the person (thermal maps drawn from ``rng``), post-process and
+    screen-composite onto ``frames`` (T, H, W) float32, 8-bit levels; the
+    composite in 8-bit levels, same shape."""
+    from .people import PARTS
+
+    t, h, w = frames.shape
+    eps, temp = thermal_maps(cfg, rng, layers.part, PARTS)
+    r, c = layers.box.slices()
+    # Shade the ROI only: outside it the foreground is black by definition.
+    p = torch.zeros((t, h, w), dtype=torch.float32)
+    p[:, r, c] = st.shader(torch.from_numpy(np.ascontiguousarray(layers.albedo[:, :, r, c])),
+                           torch.from_numpy(np.ascontiguousarray(eps[:, r, c])),
+                           torch.from_numpy(np.ascontiguousarray(temp[:, r, c])))
+    mask_t = torch.from_numpy(layers.mask)
+    if timer is not None:
+        timer.lap("shade")
+    comp = st.pipeline((p * mask_t)[None], mask_t[None], torch.from_numpy(frames)[None], seed=seed)[0]
+    if timer is not None:
+        timer.lap("postprocess")
+    return comp.numpy()
+
+
+def warp_clip(comp: np.ndarray, st, cfg) -> np.ndarray:
+    """Composite frames (T, H, W), 8-bit levels -> the sample (T, height, width) float32 in [0, 1]."""
+    return (np.clip(_warp_frames(comp, st, cfg), 0.0, 255.0) * np.float32(1.0 / 255.0)).astype(np.float32)
+
+
 def render_sample(cfg, st, rng: np.random.Generator, seed: int, keep_full: bool = False):
     """One clip: ``(clip float32 (T, H_out, W_out) in [0, 1], label, meta)``;
     with ``keep_full`` also the full composite frames (T, H, W), 8-bit levels.
@@ -229,8 +318,7 @@ def render_sample(cfg, st, rng: np.random.Generator, seed: int, keep_full: bool 
     times, from the same generator.
     """
     from .motion import has_left_quay
-    from .people import PARTS
-    from .render import projected_box
+    from .people import sample_phenotype
 
     timer = _Timer()
     mc = cfg.motion
@@ -240,61 +328,49 @@ def render_sample(cfg, st, rng: np.random.Generator, seed: int, keep_full: bool 
     frames = bg.frames.astype(np.float32)
     t, h, w = frames.shape
     occlusion = st.scene.occlusion_mask if bg.occlusion is None else (bg.occlusion | st.scene.occlusion_mask)
-    wbox = water_box(st.scene)
     timer.lap("background")
 
-    person, geom, mask, box = None, None, None, None
+    person, geom, layers, phen = None, None, None, None
     label, visible_px, tries = 0, 0, 0
     while True:
         tries += 1
         kind = _draw_kind(rng, mc, want_fall)
         if kind == "empty":
-            person = None
+            person, layers = None, None
             break
-        phen, motion = _draw_motion(cfg, rng, kind)
-        if want_fall and not has_left_quay(motion) and tries < cfg.dataset.max_resample:
-            # The stick figure never leaves the quay: no fall to see, redraw
-            # before paying for skinning and rendering.
+        if phen is None:
+            phen = sample_phenotype(rng)
+        motion = _draw_motion(cfg, rng, kind, phen)
+        if want_fall and tries < cfg.dataset.max_resample and (
+                not has_left_quay(motion) or stick_figure_submerged(motion, cfg.scene.drop_m)):
+            # Nothing of a fall to see (the stick figure never leaves the quay,
+            # or is under the surface in every frame): redraw the motion (the
+            # body is not to blame) before paying for skinning and rendering.
             timer.lap("motion_and_body")
             continue
         person = _pose_person(cfg, st, kind, phen, motion)
         geom = person_geometry(person)
         timer.lap("motion_and_body")
-        box = union_box([projected_box(st.scene.camera, v, (h, w), ROI_MARGIN_PX) for v in person.vertices_world])
-        mask, visible_px = None, 0
-        if box is not None and _intersects(box, wbox):
-            box = align_box(box, (h, w), JPEG_ALIGN)
-            albedo_parts = sample_clothing(rng, len(PARTS), PARTS)
-            albedo, part, mask = _render_person(st, person, albedo_parts, box)
-            mask *= ~occlusion
-            part[mask == 0] = -1
-            visible_px = int((_warp_frames(mask, st, cfg) > 0.5).sum(axis=(1, 2)).max())
+        layers = person_layers(cfg, st, person, occlusion, rng)
+        visible_px = 0 if layers is None else visible_water_px(layers, st, cfg)
+        if layers is not None:
             timer.lap("render")
         label = int(geom["left_quay"] and visible_px >= cfg.dataset.min_visible_px)
         if not want_fall or label == 1:
             break
+        phen = None  # too small or hidden to see: the next try draws another body too
         if tries >= cfg.dataset.max_resample:
             raise FallNotVisibleError(
                 f"no visible fall after {tries} draws (dataset.max_resample): check warp.polygon against "
                 "scene.quay_y_range and the camera"
             )
-    if mask is not None and mask.any():
-        eps, temp = thermal_maps(cfg, rng, part, PARTS)
-        r, c = box.slices()
-        # Shade the ROI only: outside it the foreground is black by definition.
-        p = torch.zeros((t, h, w), dtype=torch.float32)
-        p[:, r, c] = st.shader(torch.from_numpy(np.ascontiguousarray(albedo[:, :, r, c])),
-                               torch.from_numpy(np.ascontiguousarray(eps[:, r, c])),
-                               torch.from_numpy(np.ascontiguousarray(temp[:, r, c])))
-        mask_t = torch.from_numpy(mask)
-        timer.lap("shade")
-        comp = st.pipeline((p * mask_t)[None], mask_t[None], torch.from_numpy(frames)[None], seed=seed)[0]
-        comp_np = comp.numpy()
-        timer.lap("postprocess")
+    if layers is not None and layers.mask.any():
+        comp_np = composite_person(cfg, st, frames, layers, rng, seed, timer)
+        mask = layers.mask
     else:
         comp_np = frames  # nothing of a person in view: the background as it is
         mask = np.zeros((t, h, w), np.float32)
-    clip = np.clip(_warp_frames(comp_np, st, cfg), 0.0, 255.0) * np.float32(1.0 / 255.0)
+    clip = warp_clip(comp_np, st, cfg)
     timer.lap("warp")
     meta = {"label": label, "kind": "empty" if person is None else person.kind, "background_id": bg.clip_id,
             "mask": mask, "box": None, "tries": tries, "visible_px": visible_px, "person_geometry": geom,
@@ -307,5 +383,5 @@ def render_sample(cfg, st, rng: np.random.Generator, seed: int, keep_full: bool 
         if len(nz[0]):
             meta["box"] = (int(nz[0].min()), int(nz[0].max()) + 1, int(nz[1].min()), int(nz[1].max()) + 1)
     if keep_full:
-        return clip.astype(np.float32), label, meta, comp_np
-    return clip.astype(np.float32), label, meta
+        return clip, label, meta, comp_np
+    return clip, label, meta

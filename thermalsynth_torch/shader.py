@@ -31,6 +31,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from .checks import require_finite
+
 STEFAN_BOLTZMANN = 5.6704e-8
 """Stefan-Boltzmann constant sigma, W m^-2 K^-4 (as printed in the paper)."""
 
@@ -135,13 +137,19 @@ def thermal_intensity(emissivity: Tensor | float, temperature_k: Tensor | float,
 
     Args:
         emissivity: in [0, 1], scalar or map broadcastable against the temperature.
-        temperature_k: absolute temperature in kelvin (> 0), scalar or map.
+        temperature_k: absolute temperature in kelvin (>= 0), scalar or map; NaN, Inf
+            or a negative value raise an error naming the argument.
         gain: G, 8-bit levels per W m^-2 (>= 0).
         level: L, 8-bit levels.
         dtype: computation and output dtype; default: the tensors' dtype.
     """
     eps = torch.as_tensor(emissivity)
     t = torch.as_tensor(temperature_k)
+    require_finite("shader emissivity", eps)
+    require_finite("shader temperature_k", t)
+    if bool((t < 0).any()):
+        raise ValueError(f"shader temperature_k: {int((t < 0).sum())} values below 0 K (min "
+                         f"{float(t.min()):.6g}); expected absolute temperatures in kelvin")
     if dtype is None:
         dtype = torch.promote_types(eps.dtype, t.dtype)
         if not dtype.is_floating_point:
@@ -183,6 +191,7 @@ def thermal_shade(albedo: Tensor, emissivity_material: Tensor | float = 0.95,
     it every step runs in the 16-bit type (``NATIVE_DTYPE_TOLERANCE``), still
     finite thanks to the scaled, capped evaluation.
     """
+    require_finite("shader albedo", albedo)
     out_dtype = albedo.dtype
     work = torch.float32 if (upcast and out_dtype in _HALF_TYPES) else out_dtype
     a = albedo.to(work)

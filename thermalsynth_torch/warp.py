@@ -19,6 +19,8 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from .checks import require_finite
+
 MAX_CONDITION = 1e7
 """Largest accepted condition number of the (normalised) homography."""
 
@@ -104,6 +106,7 @@ def water_warp_opencv(frames: np.ndarray, polygon, height: int = 185, width: int
     """
     m = water_homography(polygon, height, width)
     frames = np.asarray(frames)
+    require_finite("water_warp_opencv frames", frames)
     if frames.ndim == 2:
         frames = frames[None]
     out = [
@@ -124,6 +127,7 @@ def water_warp(frames: Tensor, polygon, height: int = 185, width: int = 115) -> 
 
     if frames.ndim < 3:
         raise ValueError(f"water_warp expects (..., T, H, W), got shape {tuple(frames.shape)}")
+    require_finite("water_warp frames", frames)
     m = torch.as_tensor(water_homography(polygon, height, width), dtype=torch.float32, device=frames.device)
     lead = frames.shape[:-2]
     flat = frames.reshape(-1, 1, *frames.shape[-2:])
