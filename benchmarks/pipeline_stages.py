@@ -5,9 +5,13 @@ reference in the same run. Prints a table and writes benchmarks/results/pipeline
 
 Stages: thermal shader (float16/bfloat16/float32 against float64), JPEG q5
 (kornia against libjpeg; region of interest against full frame), blur+noise+JPEG+
-composite (ROI against full frame), water warp (kornia against OpenCV). Errors
-are in 8-bit levels. Frames are the real LTD frames when ../shared/data/ltd
-exists, else procedural ones.
+composite (ROI against full frame), water warp (kornia against OpenCV; warping
+the composite against compositing already-warped layers), and the whole clip
+(the default, fastest configuration against the all-reference one: full-frame
+rendering, full mesh, full-frame post-processing; same seeds). Errors are in
+8-bit levels. Frames are the real LTD frames when ../shared/data/ltd exists,
+else procedural ones. Rendering alone: benchmarks/render_roi.py and
+benchmarks/people_lod.py.
 """
 from __future__ import annotations
 
@@ -26,7 +30,8 @@ sys.path.insert(0, str(ROOT))
 
 from thermalsynth_torch import load_config  # noqa: E402
 from thermalsynth_torch.jpeg import jpeg_kornia, jpeg_opencv  # noqa: E402
-from thermalsynth_torch.postprocess import degrade_and_composite  # noqa: E402
+from thermalsynth_torch.composite import screen_composite  # noqa: E402
+from thermalsynth_torch.postprocess import degrade_and_composite, degrade_foreground  # noqa: E402
 from thermalsynth_torch.shader import thermal_shade  # noqa: E402
 from thermalsynth_torch.warp import water_warp, water_warp_opencv  # noqa: E402
 
@@ -73,9 +78,45 @@ def person(frames_shape, device):
     return mask
 
 
+REFERENCE_CLIP = ["scene.render_roi=false", "people.lod=default", "postprocess.use_roi=false"]
+"""The all-reference clip: full-frame rendering, the full mesh at every distance,
+post-processing of the full frame (JPEG and warp are libjpeg and OpenCV in both)."""
+
+
+def whole_clip(n: int) -> list[dict]:
+    """Default (fast) against all-reference clips of the same indices: ms per
+    clip (median over clips) and the error of the warped samples, in levels."""
+    import os
+
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    from thermalsynth_torch.dataset import ThermalSynthDataset
+    from thermalsynth_torch.sample import _background
+
+    runs = {}
+    for name, ov in (("reference", REFERENCE_CLIP), ("default", [])):
+        ds = ThermalSynthDataset(load_config(None, ["motion.fall_ratio=1.0", *ov]), split="val", num_samples=n)
+        for i in range(3):
+            ds.sample(10**6 + i)  # model build, GL context
+        st = ds._worker()
+        for j in range(len(st.source)):  # the background cache, full as in a long run
+            _background(st, ds.config, j)
+        ts, clips = [], []
+        for i in range(n):
+            t0 = time.perf_counter()
+            x, _ = ds.sample(i)
+            ts.append((time.perf_counter() - t0) * 1e3)
+            clips.append(x)
+        q = statistics.quantiles(ts, n=4)
+        runs[name] = (statistics.median(ts), q[2] - q[0], torch.stack(clips) * 255.0)
+    ref = runs["reference"][2]
+    return [{"stage": f"whole fall clip ({n} clips)", "variant": f"{name}{' (reference)' if name == 'reference' else ''}",
+             "ms": ms, "iqr": iqr, **errors(out, ref)} for name, (ms, iqr, out) in runs.items()]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=30)
+    ap.add_argument("--clips", type=int, default=60, help="clips of the whole-clip comparison")
     ap.add_argument("--device", default="cpu")
     args = ap.parse_args()
     dev = torch.device(args.device)
@@ -130,6 +171,24 @@ def main() -> None:
     ms, iqr, out = timed(lambda: water_warp(bg[0], poly), args.repeats)
     rows.append({"stage": "water warp (3 frames)", "variant": "kornia warp_perspective", "ms": ms, "iqr": iqr,
                  **errors(out, ref)})
+
+    # Warp order: the pipeline composites at camera resolution, then warps; the
+    # alternative warps the degraded foreground and the background apart and
+    # screens them at 185 x 115 (screen is not linear, so interpolation differs).
+    def composite_then_warp():
+        return water_warp(degrade_and_composite(fg, mask, bg, 1)[0], poly)
+
+    def warp_then_composite():
+        return screen_composite(water_warp(degrade_foreground(fg, mask, 1)[0], poly), water_warp(bg[0], poly))
+
+    ms_a, iqr_a, ref = timed(composite_then_warp, args.repeats)
+    ms_b, iqr_b, out = timed(warp_then_composite, args.repeats)
+    rows.append({"stage": "composite/warp order", "variant": "composite, then warp (reference)", "ms": ms_a,
+                 "iqr": iqr_a, **errors(ref, ref)})
+    rows.append({"stage": "composite/warp order", "variant": "warp layers, then composite", "ms": ms_b,
+                 "iqr": iqr_b, **errors(out, ref)})
+
+    rows += whole_clip(args.clips)
 
     print(f"{'stage':34s} {'variant':36s} {'ms':>8s} {'iqr':>7s} {'max err':>9s} {'mean err':>9s} {'PSNR dB':>8s}")
     for r in rows:

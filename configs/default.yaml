@@ -36,7 +36,7 @@ warp:
   polygon: [[0.0, 106.0], [55.2, 106.0], [127.5, 287.0], [0.0, 287.0]]
   height: 185
   width: 115
-  backend: kornia
+  backend: opencv
 clip:
   n_frames: 3
 scene:
@@ -45,6 +45,7 @@ scene:
   solve_focal: true
   drop_m: 2.5
   wall_batter_m: 0.5
+  render_roi: true
   quay_y_range: [12.0, 58.0]
   occluder_polygons: [[[172.0, 0.0], [189.0, 0.0], [198.0, 288.0], [178.0, 288.0]], [[0.0, 274.0], [140.0, 268.0],
       [140.0, 281.0], [0.0, 287.0]]]

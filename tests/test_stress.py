@@ -50,6 +50,12 @@ def test_require_finite_names_the_input_and_the_first_bad_index():
     with pytest.raises(NonFiniteError, match="gain"):
         require_finite("gain", math.inf)
     require_finite("ints", torch.arange(5))  # integers cannot be NaN
+    # huge but finite values overflow the quick sum: the exact test must clear them
+    require_finite("huge", torch.full((4, 4), 3e38))
+    require_finite("huge half", torch.full((64, 64), 65000.0, dtype=torch.float16))
+    require_finite("huge array", np.full((4, 4), 1.7e308))
+    with pytest.raises(NonFiniteError, match=r"half: 1 of 16"):
+        require_finite("half", with_bad((4, 4), math.nan, (1, 1), dtype=torch.bfloat16))
     require_finite("ok", torch.ones(3, dtype=torch.float16))
 
 

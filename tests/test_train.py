@@ -101,6 +101,29 @@ def test_steps_per_epoch_is_the_smallest_rank():
     assert T.steps_per_epoch(101, 10, 2, 1) == 5
 
 
+@pytest.mark.parametrize("total,warmup", [(100, 0.15), (937, 0.3), (7, 0.5)])
+def test_onecycle_rate_is_torchs_onecyclelr(total, warmup):
+    cfg = T.load_config(None, ["train.lr_schedule=onecycle", "train.lr=0.003", f"train.warmup_fraction={warmup}"])
+    p = nn.Parameter(torch.zeros(1))
+    opt = torch.optim.SGD([p], lr=0.003)
+    ref = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=0.003, total_steps=total, pct_start=warmup,
+                                              cycle_momentum=False)
+    for step in range(total):
+        assert T.learning_rate(cfg.train, step, total) == pytest.approx(opt.param_groups[0]["lr"], rel=1e-12)
+        opt.step()
+        ref.step()
+    const = T.load_config(None, ["train.lr=0.02"]).train
+    assert T.learning_rate(const, 0, 10) == T.learning_rate(const, 9, 10) == 0.02
+
+
+def test_optimizer_choice():
+    net = tiny_net(2, 3)
+    for name, cls in (("sgd", torch.optim.SGD), ("adamw", torch.optim.AdamW)):
+        tc = T.load_config(None, [f"train.optimizer={name}", "train.weight_decay=0.01"]).train
+        opt = T.make_optimizer(net, tc)
+        assert type(opt) is cls and opt.param_groups[0]["weight_decay"] == 0.01
+
+
 def test_metrics_from_confusion():
     m = T.Metrics(loss=0.5, confusion=[[8, 2], [1, 9]])
     assert m.accuracy == pytest.approx(17 / 20)
@@ -140,10 +163,13 @@ def test_short_run_learns_and_writes_its_files(tmp_path, capsys):
     build_model(TINY_NET, 2, 3, weights=out / "best.pt")
 
 
-def test_resume_continues_the_same_stream_exactly(tmp_path, monkeypatch):
+@pytest.mark.parametrize("optim", [("train.lr=0.01",),
+                                   ("train.optimizer=adamw", "train.lr_schedule=onecycle", "train.lr=0.003")])
+def test_resume_continues_the_same_stream_exactly(tmp_path, monkeypatch, optim):
     # 3 steps per epoch, 2 workers; stopping after 4 steps leaves epoch 1 at step 1,
     # an odd step with two workers (the restart must shift which worker goes first).
-    common = ("dataset.epoch_size=48", "train.num_workers=2", "train.lr=0.01")
+    # AdamW's moments and the onecycle rate (a function of the step) must carry over too.
+    common = ("dataset.epoch_size=48", "train.num_workers=2", *optim)
     monkeypatch.setenv(T.DEBUG_ENV, str(tmp_path / "dbg_full"))
     assert T.main(tiny(tmp_path / "full", *common)) == 0
     monkeypatch.setenv(T.DEBUG_ENV, str(tmp_path / "dbg_part"))
@@ -169,6 +195,41 @@ def test_resume_continues_the_same_stream_exactly(tmp_path, monkeypatch):
     b = torch.load(tmp_path / "resumed" / "last.pt", weights_only=True)["model"]
     for k in a:
         torch.testing.assert_close(b[k], a[k], rtol=1e-5, atol=1e-6, msg=k)
+
+
+def test_replay_passes_reshuffle_the_streamed_epoch_and_resume_exactly(tmp_path, monkeypatch):
+    # 48 clips, batch 16: 3 streamed steps then 3 replayed per epoch; stop inside the replay.
+    common = ("dataset.epoch_size=48", "train.num_workers=2", "train.passes=2", "train.lr=0.01")
+    monkeypatch.setenv(T.DEBUG_ENV, str(tmp_path / "dbg_full"))
+    assert T.main(tiny(tmp_path / "full", *common)) == 0
+    full = debug_record(tmp_path / "dbg_full")["train"]
+    assert len(full) == 12
+    for e in range(2):
+        steps = full[6 * e: 6 * e + 6]
+        streamed = [i for s in steps[:3] for i in s["indices"]]
+        replayed = [i for s in steps[3:] for i in s["indices"]]
+        assert streamed == list(range(48 * e, 48 * e + 48))  # the epoch's fresh samples, in stream order
+        assert sorted(replayed) == streamed and replayed != streamed  # each once more, reshuffled
+    assert [i for s in full[3:6] for i in s["indices"]] != [i - 48 for s in full[9:12] for i in s["indices"]]
+
+    monkeypatch.setenv(T.DEBUG_ENV, str(tmp_path / "dbg_part"))
+    assert T.main(tiny(tmp_path / "part", *common) + ["--stop-after-steps", "4"]) == 0
+    ck = torch.load(tmp_path / "part" / "last.pt", weights_only=True)
+    assert (ck["epoch"], ck["step"], ck["sample_position"]) == (0, 4, 48)
+    monkeypatch.setenv(T.DEBUG_ENV, str(tmp_path / "dbg_resumed"))
+    assert T.main(["--resume", str(tmp_path / "part" / "last.pt"), f"train.out_dir={tmp_path / 'resumed'}"]) == 0
+    resumed = debug_record(tmp_path / "dbg_resumed")["train"]
+    # The store is rebuilt from the stream, so the replayed batches are the same clips in the same order.
+    assert [s["indices"] for s in resumed] == [s["indices"] for s in full[4:]]
+    assert [s["clip_sum"] for s in resumed] == [s["clip_sum"] for s in full[4:]]
+    assert [s["loss"] for s in resumed] == pytest.approx([s["loss"] for s in full[4:]], rel=1e-5)
+
+
+def test_replay_store_too_large_is_refused_before_training(tmp_path, capsys):
+    code = T.main(tiny(tmp_path / "big", "train.passes=2", "dataset.epoch_size=300000"))
+    assert code == T.EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert "train.passes=2" in err and "dataset.epoch_size" in err and "GiB" in err
 
 
 def test_sigterm_finishes_the_step_and_writes_a_mid_epoch_checkpoint(tmp_path, monkeypatch):

@@ -103,7 +103,9 @@ class WarpConfig:
     )
     height: int = _f(185, gt=1, doc="output height, pixels")
     width: int = _f(115, gt=1, doc="output width, pixels")
-    backend: str = _f("kornia", choices=("kornia", "opencv"), doc="warp implementation")
+    backend: str = _f("opencv", choices=("opencv", "kornia"),
+                      doc="warp of the samples: opencv (cv2.warpPerspective, the reference; 0.4 ms per clip) or "
+                          "kornia (within 0.007 levels; 1.2 ms on one CPU core)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,6 +125,8 @@ class SceneConfig:
     solve_focal: bool = _f(True, doc="also solve the focal length (lowers the reprojection error)")
     drop_m: float = _f(2.5, gt=0.0, le=30.0, doc="quay surface to water surface, metres")
     wall_batter_m: float = _f(0.5, ge=0.0, le=10.0, doc="how far the quay wall's foot lies beyond the edge, metres")
+    render_roi: bool = _f(True, doc="rasterise only the person's projected box (bit-identical to the full frame, "
+                                    "4.6 instead of 7.1 ms per frame); false renders the full frame (the reference)")
     quay_y_range: tuple = _f((12.0, 58.0), range=True, doc="[Y min, Y max] of the quay where people appear, metres")
     occluder_polygons: tuple = _f(
         (
@@ -189,11 +193,21 @@ class TrainConfig:
     model: str = _f("alexnet", doc="alexnet, resnet18, or a dotted path to an nn.Module factory")
     num_classes: int = _f(2, ge=2, doc="output classes")
     weights: typing.Optional[str] = _f(None, doc="local weights file for the backbone (never downloaded)")
-    lr: float = _f(1e-3, gt=0.0, le=10.0, doc="SGD learning rate")
-    momentum: float = _f(0.9, ge=0.0, lt=1.0, doc="SGD momentum")
-    weight_decay: float = _f(0.0, ge=0.0, le=1.0, doc="L2 weight decay")
+    optimizer: str = _f("sgd", choices=("sgd", "adamw"), doc="sgd (the paper's) or adamw")
+    lr: float = _f(1e-3, gt=0.0, le=10.0, doc="learning rate (the peak of a onecycle schedule)")
+    lr_schedule: str = _f("constant", choices=("constant", "onecycle"),
+                          doc="constant (the paper's) or onecycle: cosine warm-up from lr/25 over the first "
+                              "warmup_fraction of all steps, then cosine decay to lr/250000 (as "
+                              "torch.optim.lr_scheduler.OneCycleLR)")
+    warmup_fraction: float = _f(0.15, gt=0.0, lt=1.0, doc="share of the steps spent warming up (onecycle)")
+    momentum: float = _f(0.9, ge=0.0, lt=1.0, doc="SGD momentum (sgd only)")
+    weight_decay: float = _f(0.0, ge=0.0, le=1.0, doc="L2 weight decay (sgd) or decoupled decay (adamw)")
     batch_size: int = _f(32, ge=1, le=65536, doc="samples per step (per process under DDP)")
     epochs: int = _f(20, ge=1, doc="epochs of dataset.epoch_size samples")
+    passes: int = _f(1, ge=1, le=100,
+                     doc="training passes over each epoch's samples: the first streams them from the generator "
+                         "and keeps them in memory (uint8, like the validation set), the others replay them "
+                         "reshuffled; more than 1 trades fresh samples for speed where the generator limits")
     val_size: int = _f(34596, ge=2, doc="fixed synthetic validation samples (paper: 17,298 per class)")
     test_size: int = _f(2000, ge=0, doc="synthetic test samples evaluated after training (0: skip)")
     num_workers: int = _f(2, ge=0, le=256, doc="DataLoader workers per process")

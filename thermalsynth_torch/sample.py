@@ -10,12 +10,12 @@ import dataclasses
 import time
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
 
 from .roi import JPEG_ALIGN, Box, align_box
 from .shader import MATERIAL_EMISSIVITY
+from .warp import water_warp, water_warp_opencv
 
 PAPER_EMISSIVITY = MATERIAL_EMISSIVITY["paper_uniform"]
 PAPER_TEMPERATURE_K = 300.5
@@ -205,9 +205,10 @@ def _background(st, cfg, index: int):
 
 
 def _warp_frames(frames: np.ndarray, st, cfg) -> np.ndarray:
-    size = (cfg.warp.width, cfg.warp.height)
-    return np.stack([cv2.warpPerspective(f, st.homography, size, flags=cv2.INTER_LINEAR,
-                                         borderMode=cv2.BORDER_CONSTANT, borderValue=0) for f in frames])
+    wc = cfg.warp
+    if wc.backend == "kornia":
+        return water_warp(torch.from_numpy(frames), None, wc.height, wc.width, homography=st.homography).numpy()
+    return water_warp_opencv(frames, None, wc.height, wc.width, homography=st.homography)
 
 
 class _Timer:
@@ -267,7 +268,7 @@ def person_layers(cfg, st, person: Person, occlusion: np.ndarray, rng: np.random
         return None
     box = align_box(box, (h, w), JPEG_ALIGN)
     albedo_parts = sample_clothing(rng, len(PARTS), PARTS)
-    albedo, part, mask = _render_person(st, person, albedo_parts, box)
+    albedo, part, mask = _render_person(st, person, albedo_parts, box if cfg.scene.render_roi else Box(0, h, 0, w))
     mask *= ~occlusion
     part[mask == 0] = -1
     return PersonLayers(albedo, part, mask, box)

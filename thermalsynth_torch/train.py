@@ -42,6 +42,7 @@ from typing import Any, Iterator, Sequence
 # The dataset's workers render with pyrender; EGL must be chosen before pyrender is imported.
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
+import numpy as np  # noqa: E402
 import torch  # noqa: E402
 import torch.distributed as dist  # noqa: E402
 import yaml  # noqa: E402
@@ -57,6 +58,8 @@ EXIT_OK, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 2, 130
 #: Validation sets (per rank) up to this many bytes of uint8 clips are generated
 #: once and kept in memory; larger ones are regenerated for every evaluation.
 VAL_IN_MEMORY_MAX_BYTES = int(os.environ.get("THERMALSYNTH_VAL_IN_MEMORY_MAX_BYTES", 1 << 30))
+REPLAY_MAX_BYTES = 16 << 30
+"""Largest per-rank store of an epoch's clips for ``train.passes`` > 1."""
 #: When set to a folder, every rank writes ``rank<r>.json`` there: the sample
 #: indices (and a checksum of the clips) of each training step and of the
 #: validation set. For tests and debugging of the stream.
@@ -176,6 +179,44 @@ def make_loader(stream: ClipStream, cfg: Config, device: torch.device) -> DataLo
     return DataLoader(stream, batch_size=stream.block, num_workers=nw, pin_memory=device.type == "cuda",
                       generator=torch.Generator().manual_seed(cfg.seed),
                       multiprocessing_context="fork" if nw > 0 else None)
+
+
+# --------------------------------------------------------------------------- optimiser
+
+
+def make_optimizer(model: nn.Module, tc) -> torch.optim.Optimizer:
+    """``train.optimizer``: SGD with momentum (the paper's) or AdamW."""
+    if tc.optimizer == "adamw":
+        return torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    return torch.optim.SGD(model.parameters(), lr=tc.lr, momentum=tc.momentum, weight_decay=tc.weight_decay)
+
+
+ONECYCLE_DIV, ONECYCLE_FINAL_DIV = 25.0, 1e4
+"""OneCycleLR's defaults: start at lr / 25, end at lr / 25 / 1e4."""
+
+
+def learning_rate(tc, step: int, total_steps: int) -> float:
+    """Learning rate of optimiser step ``step`` (0-based) of ``total_steps``.
+
+    ``constant``: ``train.lr``. ``onecycle``: cosine from ``lr / 25`` up to
+    ``lr`` over the first ``warmup_fraction`` of the steps, then cosine down to
+    ``lr / 25 / 1e4`` at the last step; the same values as
+    ``torch.optim.lr_scheduler.OneCycleLR(max_lr=lr, total_steps=total_steps,
+    pct_start=warmup_fraction)`` (tests compare them).
+    """
+    if tc.lr_schedule == "constant":
+        return tc.lr
+    start = tc.lr / ONECYCLE_DIV
+    end = start / ONECYCLE_FINAL_DIV
+    up_end = float(tc.warmup_fraction * total_steps) - 1.0
+    down_end = float(total_steps - 1)
+
+    def cos(a: float, b: float, frac: float) -> float:
+        return b + (a - b) / 2.0 * (math.cos(math.pi * min(max(frac, 0.0), 1.0)) + 1.0)
+
+    if step <= up_end:
+        return cos(start, tc.lr, step / up_end if up_end > 0 else 1.0)
+    return cos(tc.lr, end, (step - up_end) / (down_end - up_end) if down_end > up_end else 1.0)
 
 
 # --------------------------------------------------------------------------- a small model
@@ -600,10 +641,12 @@ class Trainer:
         self.model = model.to(d.device)
         if tc.channels_last:
             self.model = self.model.to(memory_format=torch.channels_last)
-        self.opt = torch.optim.SGD(self.model.parameters(), lr=tc.lr, momentum=tc.momentum,
-                                   weight_decay=tc.weight_decay)
+        self.opt = make_optimizer(self.model, tc)
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp)
-        self.steps = steps_per_epoch(cfg.dataset.epoch_size, tc.batch_size, d.world, shards_per_rank(cfg))
+        # One epoch: ``passes`` passes over the stream's batches, the first streamed, the rest replayed.
+        self.pass_steps = steps_per_epoch(cfg.dataset.epoch_size, tc.batch_size, d.world, shards_per_rank(cfg))
+        self.steps = self.pass_steps * tc.passes
+        self.total_steps = self.steps * tc.epochs
         self.pos = Position()
         self.best_val_acc, self.best_epoch = -1.0, -1
         self.stop_after_steps = stop_after_steps
@@ -680,7 +723,8 @@ class Trainer:
     def sample_position(self) -> int:
         """Index of the next training sample of the stream, counted over all
         ranks (epoch start + samples of the epoch consumed so far)."""
-        return self.pos.epoch * self.cfg.dataset.epoch_size + self.pos.step * self.tc.batch_size * self.d.world
+        streamed = min(self.pos.step, self.pass_steps)  # replay passes read no new samples
+        return self.pos.epoch * self.cfg.dataset.epoch_size + streamed * self.tc.batch_size * self.d.world
 
     def save_last(self) -> None:
         """``last.pt`` with every rank's RNG state (a collective: all ranks call it)."""
@@ -755,44 +799,83 @@ class Trainer:
     def train_epoch(self) -> bool:
         """The rest of the current epoch; False when stopped early by
         ``--stop-after-steps`` or a signal (the caller writes the mid-epoch
-        checkpoint)."""
+        checkpoint).
+
+        With ``train.passes`` > 1 the first pass keeps its batches (uint8) and
+        the later passes replay them in a fresh order; a resumed epoch streams
+        the first pass again, training only from where it stopped, so the
+        store and the order are what the uninterrupted run had.
+        """
         d, tc, pos = self.d, self.tc, self.pos
+        replay = tc.passes > 1
+        start = 0 if replay else pos.step
         stream = ClipStream(self.cfg, "train", self.cfg.dataset.epoch_size, tc.batch_size, d.rank, d.world,
-                            start_batch=pos.step)
+                            start_batch=start)
         stream.set_epoch(pos.epoch)
         self.net.train()
         per_step = tc.batch_size * d.world
         bar = progress(total=self.steps * per_step, desc=f"epoch {pos.epoch}", main=d.main,
                        initial=pos.step * per_step)
-        t_prev = time.perf_counter()
+        store: list[tuple[Tensor, Tensor, Tensor]] = []
         try:
-            for x, y, idx in self._batches(make_loader(stream, self.cfg, d.device)):
-                if pos.step >= self.steps:
+            self._t_prev = time.perf_counter()
+            for b, (x, y, idx) in enumerate(self._batches(make_loader(stream, self.cfg, d.device)), start):
+                if b >= self.pass_steps:
                     break  # this rank has a batch more than the smallest rank
-                t_data = time.perf_counter()
-                pos.data_wait_s += t_data - t_prev
-                self.step(x, y)
-                if self.debug is not None:
-                    loss_sum, _, n = self.flush()
-                    self.debug["train"].append({"epoch": pos.epoch, "step": pos.step, "indices": idx.tolist(),
-                                                "clip_sum": float(x.double().sum()), "loss": loss_sum / n})
-                pos.step += 1
-                pos.global_step += 1
-                self.run_steps += 1
-                t_now = time.perf_counter()
-                pos.seconds += t_now - t_prev
-                t_prev = t_now
-                bar.update(len(y) * d.world)
-                if pos.step % tc.log_every == 0 or pos.step == self.steps:
-                    loss_sum, correct, n = self.flush()
-                    if n:  # means over the steps since the last update
-                        bar.set_postfix(loss=f"{loss_sum / n:.4f}", acc=f"{correct / n:.3f}")
-                if self.stopping() and pos.step < self.steps:
-                    break
+                if replay:
+                    store.append((to_uint8(x), y, idx))
+                if b < pos.step:
+                    continue  # rebuilding the store of a resumed epoch: trained on already
+                if not self._train_batch(x, y, idx, bar) or self.signal:
+                    return False
+            if replay and len(store) < min(self.pass_steps, self.steps):
+                return False  # the stream ended early (a stop signal)
+            if replay:
+                xs, ys, ids = (torch.cat(parts) for parts in zip(*store))
+                store.clear()
+            for p in range(1, tc.passes):
+                order = self._replay_order(len(ys), p)
+                for j, chunk in enumerate(order.tensor_split(self.pass_steps)):
+                    if p * self.pass_steps + j < pos.step:
+                        continue
+                    self._t_prev = time.perf_counter()
+                    if not self._train_batch(xs[chunk].float().div_(255.0), ys[chunk], ids[chunk], bar) \
+                            or self.signal:
+                        return False
         finally:
             bar.close()
-        self.flush()
+            self.flush()
         return pos.step >= self.steps
+
+    def _replay_order(self, n: int, p: int) -> Tensor:
+        """Permutation of the ``n`` stored samples for replay pass ``p`` (a
+        function of seed, epoch, pass and rank only)."""
+        seed = np.random.SeedSequence([self.cfg.seed, self.pos.epoch, p, self.d.rank]).generate_state(2)
+        g = torch.Generator().manual_seed(int(seed[0]) << 32 | int(seed[1]))
+        return torch.randperm(n, generator=g)
+
+    def _train_batch(self, x: Tensor, y: Tensor, idx: Tensor, bar) -> bool:
+        """One step on this batch and its bookkeeping; False when a stop was asked for."""
+        pos, tc, d = self.pos, self.tc, self.d
+        t_data = time.perf_counter()
+        pos.data_wait_s += t_data - self._t_prev
+        self.step(x, y)
+        if self.debug is not None:
+            loss_sum, _, n = self.flush()
+            self.debug["train"].append({"epoch": pos.epoch, "step": pos.step, "indices": idx.tolist(),
+                                        "clip_sum": float(x.double().sum()), "loss": loss_sum / n})
+        pos.step += 1
+        pos.global_step += 1
+        self.run_steps += 1
+        t_now = time.perf_counter()
+        pos.seconds += t_now - self._t_prev
+        self._t_prev = t_now
+        bar.update(len(y) * d.world)
+        if pos.step % tc.log_every == 0 or pos.step == self.steps:
+            loss_sum, correct, n = self.flush()
+            if n:  # means over the steps since the last update
+                bar.set_postfix(loss=f"{loss_sum / n:.4f}", acc=f"{correct / n:.3f}")
+        return not (self.stopping() and pos.step < self.steps)
 
     def _batches(self, loader: DataLoader) -> Iterator[tuple[Tensor, Tensor, Tensor]]:
         """The loader's batches, ending early once a stop signal arrived (the
@@ -812,6 +895,9 @@ class Trainer:
     def step(self, x: Tensor, y: Tensor) -> None:
         """One SGD step; its loss and correct count go to the running sums."""
         d = self.d
+        # The rate is a pure function of the step: a resumed run needs no scheduler state.
+        for group in self.opt.param_groups:
+            group["lr"] = learning_rate(self.tc, self.pos.global_step, self.total_steps)
         x = prepare(x.to(d.device, non_blocking=True), self.tc.channels_last)
         y = y.to(d.device, non_blocking=True)
         with autocast(d.device, self.amp):
@@ -992,6 +1078,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 def prepare_run(cfg: Config, d: Dist, load_weights: bool = True) -> FallDetector:
     """Seed, build the model and (rank 0) check the data source.
     ``load_weights`` False: a resumed run takes its weights from the checkpoint."""
+    if cfg.train.passes > 1:
+        per_rank = math.ceil(cfg.dataset.epoch_size / d.world) * cfg.clip.n_frames * cfg.warp.height * cfg.warp.width
+        if per_rank > REPLAY_MAX_BYTES:
+            raise SetupError(f"train.passes={cfg.train.passes}: an epoch of dataset.epoch_size="
+                             f"{cfg.dataset.epoch_size} clips needs {per_rank / 2**30:.1f} GiB per process to "
+                             f"replay (at most {REPLAY_MAX_BYTES / 2**30:.0f}); lower dataset.epoch_size")
     torch.manual_seed(cfg.seed)  # identical initial weights on every rank (DDP also broadcasts rank 0's)
     model = check_model(cfg, load_weights)
     torch.manual_seed(cfg.seed * 1000 + d.rank + 1)  # but dropout masks differ per rank

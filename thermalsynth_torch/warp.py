@@ -99,36 +99,43 @@ def water_homography(polygon, height: int = 185, width: int = 115) -> np.ndarray
     return m
 
 
-def water_warp_opencv(frames: np.ndarray, polygon, height: int = 185, width: int = 115) -> np.ndarray:
+def water_warp_opencv(frames: np.ndarray, polygon, height: int = 185, width: int = 115,
+                      homography: np.ndarray | None = None) -> np.ndarray:
     """Reference: ``cv2.warpPerspective`` of each frame, ``(T, H, W)`` -> ``(T, height, width)``.
 
     Bilinear, constant 0 border, float32 result in the input's units.
+    ``homography``: :func:`water_homography` of ``polygon``, when the caller
+    keeps it (``polygon`` is then not read).
     """
-    m = water_homography(polygon, height, width)
+    m = water_homography(polygon, height, width) if homography is None else homography
     frames = np.asarray(frames)
     require_finite("water_warp_opencv frames", frames)
     if frames.ndim == 2:
         frames = frames[None]
     out = [
-        cv2.warpPerspective(f.astype(np.float32), m, (width, height), flags=cv2.INTER_LINEAR,
+        cv2.warpPerspective(np.asarray(f, np.float32), m, (width, height), flags=cv2.INTER_LINEAR,
                             borderMode=cv2.BORDER_CONSTANT, borderValue=0)
         for f in frames
     ]
     return np.stack(out)
 
 
-def water_warp(frames: Tensor, polygon, height: int = 185, width: int = 115) -> Tensor:
+def water_warp(frames: Tensor, polygon, height: int = 185, width: int = 115,
+               homography: np.ndarray | None = None) -> Tensor:
     """Batched kornia warp: ``(..., T, H, W)`` -> ``(..., T, height, width)``.
 
     The frames of a clip stay as the channel dimension (paper: 185x115x3).
-    Works on any float dtype and device; the homography is float64-built.
+    Works on any float dtype and device; the homography is float64-built
+    (or given, as for :func:`water_warp_opencv`).
     """
     from kornia.geometry.transform import warp_perspective
 
     if frames.ndim < 3:
         raise ValueError(f"water_warp expects (..., T, H, W), got shape {tuple(frames.shape)}")
     require_finite("water_warp frames", frames)
-    m = torch.as_tensor(water_homography(polygon, height, width), dtype=torch.float32, device=frames.device)
+    if homography is None:
+        homography = water_homography(polygon, height, width)
+    m = torch.as_tensor(homography, dtype=torch.float32, device=frames.device)
     lead = frames.shape[:-2]
     flat = frames.reshape(-1, 1, *frames.shape[-2:])
     work = flat if flat.dtype in (torch.float32, torch.float64) else flat.float()
