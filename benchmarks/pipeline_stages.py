@@ -93,7 +93,10 @@ def whole_clip(n: int) -> list[dict]:
     from thermalsynth_torch.sample import _background
 
     runs = {}
-    for name, ov in (("reference", REFERENCE_CLIP), ("default", [])):
+    # "full mesh" isolates the level of detail: rendering and post-processing
+    # on the ROI are bit-identical, so any error left in "default" is the LOD's.
+    for name, ov in (("reference", REFERENCE_CLIP), ("default, full mesh", ["people.lod=default"]),
+                     ("default", [])):
         ds = ThermalSynthDataset(load_config(None, ["motion.fall_ratio=1.0", *ov]), split="val", num_samples=n)
         for i in range(3):
             ds.sample(10**6 + i)  # model build, GL context

@@ -310,7 +310,7 @@ def test_extreme_bodies_through_the_whole_sample(worker, monkeypatch, name, phen
 
 class _Digest(torch.utils.data.IterableDataset):
     """Runs the dataset in the worker and hands back one small record per
-    sample (index, label, finite, digest, worker RSS): 10,000 full clips
+    sample (index, label, finite, digest, person visible, worker RSS): 10,000 full clips
     through the loader's queues would measure the queues, not the generator."""
 
     def __init__(self, ds: ThermalSynthDataset) -> None:
@@ -323,7 +323,7 @@ class _Digest(torch.utils.data.IterableDataset):
             with open("/proc/self/statm") as f:
                 rss = int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
             yield {"index": meta["index"], "label": int(label), "finite": bool(np.isfinite(x).all()),
-                   "digest": hashlib.sha1(x.tobytes()).hexdigest(), "person": meta["kind"] != "empty",
+                   "digest": hashlib.sha1(x.tobytes()).hexdigest(), "person": meta["visible_px"] > 0,
                    "worker": worker, "worker_seen": i + 1, "rss_mib": rss}
 
 
@@ -335,8 +335,11 @@ def test_ten_thousand_samples_through_two_workers():
     assert len(recs) == n
     assert sorted(r["index"] for r in recs) == list(range(n))  # every index once: none lost, none twice
     assert all(r["finite"] for r in recs)
+    # Clips without a visible person are their background, warped: with 256
+    # backgrounds those repeat. Two clips showing a person never should.
     with_person = [r["digest"] for r in recs if r["person"]]
-    assert len(set(with_person)) == len(with_person)  # no two clips with a person are the same bytes
+    assert len(with_person) > n // 3
+    assert len(set(with_person)) == len(with_person)
     share = sum(r["label"] for r in recs) / n
     assert abs(share - 0.5) < 4 * math.sqrt(0.25 / n) + 0.01
     # Memory: per worker, the resident set after the first 2,000 of its clips

@@ -1,0 +1,87 @@
+"""Clips per second of two revisions of this repository, alternating in one
+session (the machine is shared: only ratios within one run mean anything).
+Fall, no-fall and the default mix, one process each, background cache warm.
+Writes benchmarks/results/compare_revisions.json.
+
+    python benchmarks/compare_revisions.py --before 16223d1 [--after WORKTREE] [-n 200] [--rounds 2]
+
+``--before`` is checked out into a temporary git worktree; ``--after``
+defaults to this working tree.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+MEASURE = r'''
+import json, os, sys, time
+os.environ["PYOPENGL_PLATFORM"] = "egl"
+sys.path.insert(0, sys.argv[1])
+import torch
+torch.set_num_threads(1)
+from thermalsynth_torch import load_config
+from thermalsynth_torch.dataset import ThermalSynthDataset
+from thermalsynth_torch.sample import _background
+out = {}
+for name, ov in (("fall", ["motion.fall_ratio=1.0"]), ("no_fall", ["motion.fall_ratio=0.0"]), ("mix", [])):
+    ds = ThermalSynthDataset(load_config(None, ov), num_samples=10**6)
+    for i in range(5):
+        ds.sample(10**6 + i)
+    st = ds._worker()
+    for j in range(len(st.source)):
+        _background(st, ds.config, j)
+    t0 = time.perf_counter()
+    for i in range(int(sys.argv[2])):
+        ds.sample(i)
+    out[name] = int(sys.argv[2]) / (time.perf_counter() - t0)
+print(json.dumps(out))
+'''
+
+
+def measure(tree: Path, n: int) -> dict:
+    r = subprocess.run([sys.executable, "-c", MEASURE, str(tree), str(n)], capture_output=True, text=True,
+                       cwd=tempfile.gettempdir())
+    if r.returncode:
+        raise SystemExit(f"measuring {tree} failed:\n{r.stderr[-2000:]}")
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--before", required=True, help="git revision")
+    ap.add_argument("--after", type=Path, default=ROOT, help="a working tree (default: this one)")
+    ap.add_argument("-n", type=int, default=200)
+    ap.add_argument("--rounds", type=int, default=2)
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        before = Path(tmp) / "before"
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(before), args.before],
+                       check=True, capture_output=True)
+        try:
+            runs: dict[str, list[dict]] = {"before": [], "after": []}
+            for _ in range(args.rounds):
+                for name, tree in (("before", before), ("after", args.after)):
+                    runs[name].append(measure(tree, args.n))
+                    print(name, {k: round(v, 1) for k, v in runs[name][-1].items()}, flush=True)
+        finally:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(before)],
+                           capture_output=True)
+    mean = {k: {c: statistics.fmean(r[c] for r in v) for c in v[0]} for k, v in runs.items()}
+    print(f"\n{'clips':8s} {'before':>8s} {'after':>8s} {'ratio':>6s}  (clips/s, mean of {args.rounds} rounds)")
+    for c in mean["before"]:
+        print(f"{c:8s} {mean['before'][c]:8.1f} {mean['after'][c]:8.1f} {mean['after'][c] / mean['before'][c]:6.2f}")
+    out = ROOT / "benchmarks" / "results"
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "compare_revisions.json").write_text(json.dumps(
+        {"before": args.before, "after": str(args.after), "n": args.n, "runs": runs, "mean": mean}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
