@@ -13,8 +13,8 @@
 # * AdamW with a onecycle learning-rate schedule: on 8,000 cached clips, six
 #   passes reached 93 % test accuracy against 90 % for SGD (lr 5e-3, momentum
 #   0.9) in the same steps.
-# Measured here: 94.9 % on 1,024 test clips in 9.5 min; with 10,000-clip epochs
-# 94.7 % on 2,000 clips in 11 min. The misses are falls (sensitivity ~90 %,
+# Measured here: 94.2 % on 2,000 test clips (94.9 % on the first 1,024) in
+# 9.5 min; with 10,000-clip epochs 94.7 % on 2,000 clips in 11 min. The misses are falls (sensitivity ~90 %,
 # specificity ~100 %): small, partly submerged people at the paper's faint
 # shader gain.
 train:
