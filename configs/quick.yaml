@@ -4,17 +4,18 @@
 # Scene, shader (the paper's G = 0.05, L = 20), post-processing and motions are
 # the defaults. What differs from the paper's protocol, and why:
 # * the clip generator (about 70 clips/s with 2 workers here, 45-55 while the
-#   model trains beside it) limits training, so each epoch of 9,000 fresh clips
-#   is streamed once and replayed four more times from memory (train.passes;
-#   575 MB of uint8 clips);
+#   model trains beside it) limits training, so each epoch of 10,000 fresh
+#   clips is streamed once and replayed five more times from memory
+#   (train.passes; 640 MB of uint8 clips);
 # * a small batch-normalised CNN (thermalsynth_torch.train:small_cnn) instead of
 #   AlexNet or ResNet-18, which at lr 1e-3..1e-2 were still at chance after
 #   4,800 clips;
 # * AdamW with a onecycle learning-rate schedule: on 8,000 cached clips, six
 #   passes reached 93 % test accuracy against 90 % for SGD (lr 5e-3, momentum
-#   0.9) in the same steps.
-# Measured here: 94.2 % on 2,000 test clips (94.9 % on the first 1,024) in
-# 9.5 min; with 10,000-clip epochs 94.7 % on 2,000 clips in 11 min. The misses are falls (sensitivity ~90 %,
+#   0.9) in the same steps;
+# * bfloat16 autocast on the CPU (train.amp): 1.5x the training steps per second.
+# Measured here: 94.95 % on 2,000 test clips in 10.6 min (without amp, 2 x
+# 9,000 clips x 5 passes: 94.2 % in 9.5 min). The misses are falls (sensitivity ~90 %,
 # specificity ~100 %): small, partly submerged people at the paper's faint
 # shader gain.
 train:
@@ -25,12 +26,13 @@ train:
   weight_decay: 0.0001
   batch_size: 32
   epochs: 2
-  passes: 5
+  passes: 6
   val_size: 512
   test_size: 2000
   num_workers: 2
   device: auto
+  amp: true
   out_dir: runs/quick
   log_every: 10
 dataset:
-  epoch_size: 9000
+  epoch_size: 10000

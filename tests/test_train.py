@@ -116,6 +116,14 @@ def test_onecycle_rate_is_torchs_onecyclelr(total, warmup):
     assert T.learning_rate(const, 0, 10) == T.learning_rate(const, 9, 10) == 0.02
 
 
+def test_amp_on_cpu_is_bfloat16_autocast():
+    a, b = torch.randn(4, 4), torch.randn(4, 4)
+    with T.autocast(torch.device("cpu"), True):
+        assert torch.mm(a, b).dtype == torch.bfloat16
+    with T.autocast(torch.device("cpu"), False):
+        assert torch.mm(a, b).dtype == torch.float32
+
+
 def test_optimizer_choice():
     net = tiny_net(2, 3)
     for name, cls in (("sgd", torch.optim.SGD), ("adamw", torch.optim.AdamW)):
@@ -164,7 +172,8 @@ def test_short_run_learns_and_writes_its_files(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("optim", [("train.lr=0.01",),
-                                   ("train.optimizer=adamw", "train.lr_schedule=onecycle", "train.lr=0.003")])
+                                   ("train.optimizer=adamw", "train.lr_schedule=onecycle", "train.lr=0.003"),
+                                   ("train.amp=true", "train.lr=0.01")])
 def test_resume_continues_the_same_stream_exactly(tmp_path, monkeypatch, optim):
     # 3 steps per epoch, 2 workers; stopping after 4 steps leaves epoch 1 at step 1,
     # an odd step with two workers (the restart must shift which worker goes first).

@@ -212,7 +212,7 @@ class TrainConfig:
     test_size: int = _f(2000, ge=0, doc="synthetic test samples evaluated after training (0: skip)")
     num_workers: int = _f(2, ge=0, le=256, doc="DataLoader workers per process")
     device: str = _f("auto", doc="auto, cpu, cuda or cuda:N")
-    amp: bool = _f(False, doc="mixed precision on CUDA")
+    amp: bool = _f(False, doc="mixed precision: float16 autocast with loss scaling on CUDA, bfloat16 autocast on CPU")
     channels_last: bool = _f(False, doc="channels_last memory format")
     out_dir: str = _f("runs/default", doc="checkpoints, logs and the resolved config")
     log_every: int = _f(20, ge=1, doc="steps between progress-bar updates of loss and accuracy")
