@@ -16,4 +16,10 @@ def screen_composite(fg: Tensor, bg: Tensor, white: float = 255.0) -> Tensor:
     """
     require_finite("screen_composite fg", fg)
     require_finite("screen_composite bg", bg)
+    return screen_unchecked(fg, bg, white)
+
+
+def screen_unchecked(fg: Tensor, bg: Tensor, white: float = 255.0) -> Tensor:
+    """:func:`screen_composite` without the input checks, for a caller that has
+    checked (or computed) both inputs itself."""
     return white - (white - fg) * (white - bg) / white

@@ -21,11 +21,13 @@ All tensors are ``(B, T, H, W)`` (any leading dims work), float, CPU or CUDA.
 """
 from __future__ import annotations
 
+import inspect
+
 import torch
 from torch import Tensor, nn
 
 from .checks import require_finite
-from .composite import screen_composite
+from .composite import screen_unchecked
 from .jpeg import jpeg_foreground
 from .roi import Box, roi_box
 
@@ -120,12 +122,25 @@ def degrade_foreground(fg: Tensor, mask: Tensor, seed: Tensor | int = 0, blur_ke
     """
     require_finite("degrade_foreground fg", fg)
     require_finite("degrade_foreground mask", mask)
+    return _degrade(fg, mask, seed, blur_kernel, blur_sigma, noise_amount, noise_low, noise_high, jpeg_quality,
+                    jpeg_backend, origin)
+
+
+def _degrade(fg: Tensor, mask: Tensor, seed: Tensor | int, blur_kernel: int, blur_sigma: float,
+             noise_amount: float, noise_low: float, noise_high: float, jpeg_quality: int, jpeg_backend: str,
+             origin: tuple[int, int]) -> Tensor:
+    """:func:`degrade_foreground` on inputs the caller has checked."""
     x = gaussian_blur(fg, blur_kernel, blur_sigma)
     x = noise_lerp(x, mask, noise_amount, seed, noise_low, noise_high, origin)
     # The support is the blurred foreground: the blur spreads the person one
     # pixel past its mask, and those pixels must reach the codec.
     support = (x > 0) | (mask > 0)
     return jpeg_foreground(x, support, jpeg_quality, jpeg_backend, origin)
+
+
+_DEGRADE_DEFAULTS = {k: v.default for k, v in inspect.signature(degrade_foreground).parameters.items()
+                     if k not in ("fg", "mask", "seed", "origin")}
+"""The post-processing settings :func:`degrade_and_composite` fills in (blur, noise, JPEG)."""
 
 
 def degrade_and_composite(fg: Tensor, mask: Tensor, bg: Tensor, seed: Tensor | int = 0,
@@ -149,28 +164,27 @@ def degrade_and_composite(fg: Tensor, mask: Tensor, bg: Tensor, seed: Tensor | i
         raise ValueError(
             f"fg, mask and bg must have one shape, got {tuple(fg.shape)}, {tuple(mask.shape)}, {tuple(bg.shape)}"
         )
-    # Checked here on the whole frame: the ROI path would skip a NaN outside
-    # the person's box and hand the caller a background that still holds it.
+    # Checked here on the whole frame, once: the ROI path would skip a NaN
+    # outside the person's box and hand the caller a background that still
+    # holds it. The steps below then run unchecked.
     for name, t in (("fg", fg), ("mask", mask), ("bg", bg)):
         require_finite(f"degrade_and_composite {name}", t)
     frame = (fg.shape[-2], fg.shape[-1])
+    p = {**_DEGRADE_DEFAULTS, **params}
     if not use_roi:
-        return screen_composite(degrade_foreground(fg, mask, seed, **params), bg)
+        return screen_unchecked(_degrade(fg, mask, seed, origin=(0, 0), **p), bg)
     box = roi_box(mask, roi_margin)
     if box is None:
         # Nothing of the person is in view: no blur, noise or JPEG to do.
         return bg.clone()
-    halo = params.get("blur_kernel", 3) // 2
+    halo = p["blur_kernel"] // 2
     outer = box.grow(halo, frame)
     inner = Box(box.y0 - outer.y0, box.y1 - outer.y0, box.x0 - outer.x0, box.x1 - outer.x0)
-    blurred = gaussian_blur(outer.crop(fg), params.get("blur_kernel", 3), params.get("blur_sigma", 0.8493218))
-    fg_box = inner.crop(blurred)
-    rest = {k: v for k, v in params.items() if k not in ("blur_kernel", "blur_sigma")}
-    x = degrade_foreground(fg_box, box.crop(mask), seed, blur_kernel=1, blur_sigma=0.0,
-                           origin=(box.y0, box.x0), **rest)
+    fg_box = inner.crop(gaussian_blur(outer.crop(fg), p["blur_kernel"], p["blur_sigma"]))
+    x = _degrade(fg_box, box.crop(mask), seed, origin=(box.y0, box.x0), **{**p, "blur_kernel": 1, "blur_sigma": 0.0})
     out = bg.clone()
     r, c = box.slices()
-    out[..., r, c] = screen_composite(x, box.crop(bg))
+    out[..., r, c] = screen_unchecked(x, box.crop(bg))
     return out
 
 
