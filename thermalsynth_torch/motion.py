@@ -1272,6 +1272,15 @@ def _first_negative(ts: np.ndarray, values: np.ndarray) -> float | None:
     return float(ts[i - 1] + (ts[i] - ts[i - 1]) * a / (a - b))
 
 
+def _bisect_first(holds: Callable[[float], bool], lo: float, hi: float, steps: int) -> float:
+    """The first time in [lo, hi] where ``holds`` becomes true (it holds at ``hi``),
+    to ``(hi - lo) / 2**steps``: the right end of the final bracket."""
+    for _ in range(steps):
+        mid = (lo + hi) / 2
+        lo, hi = (lo, mid) if holds(mid) else (mid, hi)
+    return hi
+
+
 def _penetration(kp_world: np.ndarray, drop: float, batter: float) -> np.ndarray:
     """Depth (m, >= 0) of each keypoint inside the quay block above the water line."""
     x, z = kp_world[..., 0], kp_world[..., 2]
@@ -1359,16 +1368,15 @@ def _build_fall(rng: np.random.Generator, p: MotionParams, h: float, *, t_leave:
         return np.einsum("tij,tkj->tki", np.stack([r for r, _, _ in states]), kp)[:, :, 2].min(axis=1) \
             + np.stack([o for _, o, _ in states])[:, 2]
 
-    # the COM crosses the edge before the release (topples) or in the straight-line flight
+    def com_beyond_edge(t: float) -> bool:
+        r, o, _ = state(t)
+        return float((r @ cb + o)[0]) < 0.0
+
     # Both event times are bisected to ~1 ms (8 and 5 halvings of their brackets): frames are
     # 33-40 ms apart, and each step costs a pose and forward kinematics.
+    # The COM crosses the edge before the release (topples) or in the straight-line flight.
     if c0[0] < 0.0:
-        lo, hi = 0.0, t_leave
-        for _ in range(8):
-            mid = (lo + hi) / 2
-            r, o, _ = state(mid)
-            lo, hi = (lo, mid) if float((r @ cb + o)[0]) < 0.0 else (mid, hi)
-        t_cross: float | None = hi
+        t_cross: float | None = _bisect_first(com_beyond_edge, 0.0, t_leave, 8)
     else:
         vx = float(flight.v0[0])
         t_cross = t_leave + float(c0[0]) / -vx if vx < 0.0 else None
@@ -1388,11 +1396,8 @@ def _build_fall(rng: np.random.Generator, p: MotionParams, h: float, *, t_leave:
     if t_contact is not None and t_contact > ts[0]:
         # bisect the bracketing step, keeping the side where the body touches the water
         i = int(np.searchsorted(ts, t_contact))
-        lo, hi = float(ts[max(i - 1, 0)]), float(ts[min(i, len(ts) - 1)])
-        for _ in range(5):
-            mid = (lo + hi) / 2
-            lo, hi = (lo, mid) if lowest(np.array([mid]))[0] + drop < 0.0 else (mid, hi)
-        t_contact = hi
+        t_contact = _bisect_first(lambda t: lowest(np.array([t]))[0] + drop < 0.0,
+                                  float(ts[max(i - 1, 0)]), float(ts[min(i, len(ts) - 1)]), 5)
     events = {"t_onset": 0.0, "t_leave_quay": t_leave, "t_cross_edge": math.nan if t_cross is None else t_cross,
               "t_water_contact": t_entry if t_contact is None else min(t_contact, t_entry),
               "t_com_entry": t_entry}

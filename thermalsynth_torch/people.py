@@ -114,8 +114,6 @@ PARTS: tuple[str, ...] = (
 )
 """Body part names; a part's id is its index (``vertex_part``, ``face_part``)."""
 
-
-
 JOINT_BONES: dict[str, str] = {
     "spine": "spine03",  # lumbar: bends the whole trunk above the navel
     "chest": "spine01",  # upper thoracic

@@ -305,7 +305,7 @@ def composite_person(cfg, st, frames: np.ndarray, layers: PersonLayers, rng: np.
 
 def warp_clip(comp: np.ndarray, st, cfg) -> np.ndarray:
     """Composite frames (T, H, W), 8-bit levels -> the sample (T, height, width) float32 in [0, 1]."""
-    return (np.clip(_warp_frames(comp, st, cfg), 0.0, 255.0) * np.float32(1.0 / 255.0)).astype(np.float32)
+    return (np.clip(_warp_frames(comp, st, cfg), 0.0, 255.0) * np.float32(1.0 / 255.0)).astype(np.float32, copy=False)
 
 
 def render_sample(cfg, st, rng: np.random.Generator, seed: int, keep_full: bool = False):
