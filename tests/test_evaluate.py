@@ -430,18 +430,25 @@ def _bad_empty_folder(root):
     return "fall"
 
 
+def _error_then_skip(argv: list, capsys, metrics_json: Path) -> tuple[str, str, dict]:
+    """Bad input: exit 2 with a one-line error; with --skip-bad exit 0. Returns the
+    error, the --skip-bad run's stderr and the metrics JSON it wrote."""
+    rc, _, err = _run(argv, capsys)
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    rc, _, skip_err = _run(argv + ["--skip-bad"], capsys)
+    assert rc == 0, skip_err
+    return err, skip_err, json.loads(metrics_json.read_text())
+
+
 @pytest.mark.parametrize("make_bad", [_bad_unreadable, _bad_truncated_png, _bad_truncated_jpeg, _bad_grey,
                                       _bad_rgba, _bad_empty_folder])
 def test_bad_classes_input(make_bad, classes_cropped, checkpoint, tmp_path, capsys):
     root = _copy_classes(classes_cropped, tmp_path / "data")
     bad = make_bad(root)
     argv = ["--checkpoint", checkpoint[0], "--data", root, "--out", tmp_path / "out"]
-    rc, _, err = _run(argv, capsys)
-    assert rc == 2 and len(err.strip().splitlines()) == 1 and bad in err and "error" in err
-    rc, _, err = _run(argv + ["--skip-bad"], capsys)
-    assert rc == 0, err
-    m = json.loads((tmp_path / "out" / "data_metrics.json").read_text())
-    assert m["n_skipped"] == 1 and bad in m["skipped"][0]["path"] and "skipped" in err
+    err, skip_err, m = _error_then_skip(argv, capsys, tmp_path / "out" / "data_metrics.json")
+    assert bad in err and "error" in err
+    assert m["n_skipped"] == 1 and bad in m["skipped"][0]["path"] and "skipped" in skip_err
     assert m["metrics"]["n"] == N_SAMPLES - (sum(1 for p in (classes_cropped / "fall").iterdir())
                                              if make_bad is _bad_empty_folder else 0)
     if make_bad is _bad_empty_folder:
@@ -458,11 +465,8 @@ def test_bad_classes_input(make_bad, classes_cropped, checkpoint, tmp_path, caps
 def test_bad_labels(row, expect, sequences, checkpoint, tmp_path, capsys):
     root = _copy_sequences(sequences, tmp_path / "seq", [row])
     argv = ["--checkpoint", checkpoint[0], "--data", root, "--out", tmp_path / "out"]
-    rc, _, err = _run(argv, capsys)
-    assert rc == 2 and len(err.strip().splitlines()) == 1 and expect in err and "labels.csv" in err
-    rc, _, err = _run(argv + ["--skip-bad"], capsys)
-    assert rc == 0, err
-    m = json.loads((tmp_path / "out" / "seq_metrics.json").read_text())
+    err, _, m = _error_then_skip(argv, capsys, tmp_path / "out" / "seq_metrics.json")
+    assert expect in err and "labels.csv" in err
     assert m["n_skipped"] == 1
     # A missing sequence drops its row; a bad interval drops its whole sequence (10 stacks).
     assert m["metrics"]["n"] == (21 if row[0] == "missing_seq" else 11)
