@@ -27,6 +27,7 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from thermalsynth_torch import load_config  # noqa: E402
 from thermalsynth_torch.jpeg import jpeg_kornia, jpeg_opencv  # noqa: E402
@@ -89,8 +90,9 @@ def whole_clip(n: int) -> list[dict]:
     import os
 
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    from dataset_throughput import warm_backgrounds
+
     from thermalsynth_torch.dataset import ThermalSynthDataset
-    from thermalsynth_torch.sample import _background
 
     runs = {}
     # "full mesh" isolates the level of detail: rendering and post-processing
@@ -100,9 +102,7 @@ def whole_clip(n: int) -> list[dict]:
         ds = ThermalSynthDataset(load_config(None, ["motion.fall_ratio=1.0", *ov]), split="val", num_samples=n)
         for i in range(3):
             ds.sample(10**6 + i)  # model build, GL context
-        st = ds._worker()
-        for j in range(len(st.source)):  # the background cache, full as in a long run
-            _background(st, ds.config, j)
+        warm_backgrounds(ds)  # the background cache, full as in a long run
         ts, clips = [], []
         for i in range(n):
             t0 = time.perf_counter()
