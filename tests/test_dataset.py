@@ -9,7 +9,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from thermalsynth_torch import ConfigError, load_config
-from thermalsynth_torch.dataset import ThermalSynthDataset, shard_indices
+from thermalsynth_torch.dataset import ThermalSynthDataset
 
 
 @pytest.fixture(scope="module")
@@ -17,14 +17,34 @@ def ds():
     return ThermalSynthDataset(load_config(None, ["background.n_clips=8"]), num_samples=24, return_meta=True)
 
 
-def test_shard_indices_partition_for_any_worker_count():
-    for n_shards in (1, 2, 3, 5):
-        for block in (1, 4):
-            parts = [list(shard_indices(10, 47, s, n_shards, block)) for s in range(n_shards)]
-            flat = sorted(i for p in parts for i in p)
-            assert flat == list(range(10, 47))
+def test_shards_partition_the_split_for_any_worker_and_rank_count():
+    cfg = load_config(None)
+    for world in (1, 2, 3):
+        for n_workers in (1, 2, 5):
+            for block in (1, 4):
+                parts = [list(ThermalSynthDataset(cfg, num_samples=37, block=block, epoch=1, rank=r,
+                                                  world=world).indices(w, n_workers))
+                         for r in range(world) for w in range(n_workers)]
+                assert sorted(i for p in parts for i in p) == list(range(37, 74))
+                assert all(p == sorted(p) for p in parts)
     # block = batch size: worker w gets whole batches w, w + W, ...
-    assert list(shard_indices(0, 16, 1, 2, 4)) == [4, 5, 6, 7, 12, 13, 14, 15]
+    two = ThermalSynthDataset(cfg, num_samples=16, block=4, rank=0, world=1)
+    assert list(two.indices(1, 2)) == [4, 5, 6, 7, 12, 13, 14, 15]
+    # rank 1 of 2 with 2 workers per rank: blocks 2 and 3 modulo 4
+    assert list(ThermalSynthDataset(cfg, num_samples=16, block=2, rank=1, world=2).indices(0, 2)) == [4, 5, 12, 13]
+
+
+def test_start_batch_continues_the_stream_where_it_left_off():
+    cfg = load_config(None)
+    full = list(ThermalSynthDataset(cfg, num_samples=30, block=4).indices())
+    assert list(ThermalSynthDataset(cfg, num_samples=30, block=4, start_batch=3).indices()) == full[12:]
+
+
+@pytest.mark.parametrize("kwargs, names", [({"start_batch": -1}, "start_batch"), ({"rank": 2, "world": 2}, "rank"),
+                                           ({"rank": 0}, "rank, world")])
+def test_bad_shard_arguments_are_refused(kwargs, names):
+    with pytest.raises(ConfigError, match=names):
+        ThermalSynthDataset(load_config(None), **kwargs)
 
 
 def test_sample_shapes_types_and_meta(ds):

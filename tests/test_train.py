@@ -21,7 +21,7 @@ import torch  # noqa: E402
 from torch import nn  # noqa: E402
 
 from thermalsynth_torch import train as T  # noqa: E402
-from thermalsynth_torch.dataset import shard_indices  # noqa: E402
+from thermalsynth_torch.dataset import shard_blocks  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
@@ -54,13 +54,12 @@ def debug_record(folder: Path, rank: int = 0) -> dict:
 
 @pytest.mark.parametrize("world", [1, 2, 3])
 @pytest.mark.parametrize("workers", [1, 2, 3])
-def test_restart_blocks_at_zero_is_the_datasets_sharding(world, workers):
-    n, block = 203, 7
+def test_shard_blocks_at_zero_is_the_documented_residue(world, workers):
+    n_blocks = 29
     for rank in range(world):
         for w in range(workers):
-            ours = [i for b in T.restart_blocks(-(-n // block), rank, world, w, workers)
-                    for i in range(b * block, min((b + 1) * block, n))]
-            assert ours == list(shard_indices(0, n, rank * workers + w, world * workers, block))
+            assert list(shard_blocks(n_blocks, rank, world, w, workers)) == \
+                [b for b in range(n_blocks) if b % (world * workers) == rank * workers + w]
 
 
 def round_robin(worker_streams: list[list[int]]) -> list[int]:
@@ -80,16 +79,16 @@ def round_robin(worker_streams: list[list[int]]) -> list[int]:
 def test_restart_at_any_batch_continues_the_rank_sequence(world, workers):
     n_blocks = 23
     for rank in range(world):
-        full = round_robin([list(T.restart_blocks(n_blocks, rank, world, w, workers)) for w in range(workers)])
+        full = round_robin([list(shard_blocks(n_blocks, rank, world, w, workers)) for w in range(workers)])
         assert len(full) == T.batches_per_rank(n_blocks * 5, 5, rank, world, workers)
         for start in range(len(full) + 1):
-            resumed = round_robin([list(T.restart_blocks(n_blocks, rank, world, w, workers, start))
+            resumed = round_robin([list(shard_blocks(n_blocks, rank, world, w, workers, start))
                                    for w in range(workers)])
             assert resumed == full[start:], (rank, start)
 
 
 def test_single_rank_order_does_not_depend_on_workers():
-    seqs = [round_robin([list(T.restart_blocks(17, 0, 1, w, nw, 5)) for w in range(nw)]) for nw in (1, 2, 4)]
+    seqs = [round_robin([list(shard_blocks(17, 0, 1, w, nw, 5)) for w in range(nw)]) for nw in (1, 2, 4)]
     assert seqs[0] == seqs[1] == seqs[2] == list(range(5, 17))
 
 

@@ -56,18 +56,27 @@ def _dist_rank_world() -> tuple[int, int]:
     return int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
 
 
-def shard_indices(start: int, stop: int, shard: int, n_shards: int, block: int = 1) -> Iterator[int]:
-    """Indices in ``[start, stop)`` whose block ``(i - start) // block`` is
-    ``shard`` modulo ``n_shards``, in increasing order."""
-    if not 0 <= shard < n_shards or block < 1:
-        raise ValueError(f"bad shard {shard} of {n_shards} (block {block})")
-    b = shard
-    while True:
-        lo = start + b * block
-        if lo >= stop:
-            return
-        yield from range(lo, min(lo + block, stop))
-        b += n_shards
+def shard_blocks(n_blocks: int, rank: int, world: int, worker: int, n_workers: int,
+                 start_batch: int = 0) -> Iterator[int]:
+    """Block numbers (in order) that loader worker ``worker`` of DDP rank
+    ``rank`` reads, when the rank's batch sequence starts at batch
+    ``start_batch`` (0: the whole stream; k: mid-epoch resume).
+
+    The rank's batch ``k`` is block ``(k // W) * R * W + r * W + k % W``, the
+    ``W`` workers' blocks taken in turn (as a DataLoader does). Worker ``w``
+    serves batches ``k = start_batch + w + j * W``: a fixed residue
+    ``(start_batch + w) % W`` of the rank's shards and rows from
+    ``(start_batch + w) // W`` on. At ``start_batch = 0`` worker ``w`` of rank
+    ``r`` simply takes the blocks congruent to ``r * W + w`` modulo ``R * W``.
+    """
+    if not (0 <= rank < world and 0 <= worker < n_workers and start_batch >= 0):
+        raise ValueError(f"bad shard: rank {rank} of {world}, worker {worker} of {n_workers}, "
+                         f"start batch {start_batch}")
+    shift = start_batch + worker
+    b = (shift // n_workers) * world * n_workers + rank * n_workers + shift % n_workers
+    while b < n_blocks:
+        yield b
+        b += world * n_workers
 
 
 @dataclasses.dataclass
@@ -99,10 +108,17 @@ class ThermalSynthDataset(IterableDataset):
         block: contiguous indices per worker turn (use the batch size to get
             the same batch order for any number of workers).
         epoch: epoch of the training stream (see :meth:`set_epoch`).
+        start_batch: start this rank's batch sequence at batch ``k`` (of
+            ``block`` samples) instead of 0, in the same order as the whole
+            stream from there on, for any number of workers (mid-epoch resume).
+        rank, world: this process's DDP rank and the number of ranks; both
+            unset (default): from ``torch.distributed`` or the ``RANK`` /
+            ``WORLD_SIZE`` environment, else 0 of 1.
     """
 
     def __init__(self, config: Config | str | None = None, split: str = "train", num_samples: int | None = None,
-                 return_meta: bool = False, block: int = 1, epoch: int = 0) -> None:
+                 return_meta: bool = False, block: int = 1, epoch: int = 0, start_batch: int = 0,
+                 rank: int | None = None, world: int | None = None) -> None:
         super().__init__()
         if not isinstance(config, Config):
             config = load_config(config)
@@ -112,6 +128,10 @@ class ThermalSynthDataset(IterableDataset):
             raise ConfigError(f"num_samples: expected >= 0, got {num_samples}")
         if block < 1:
             raise ConfigError(f"block: expected >= 1, got {block}")
+        if start_batch < 0:
+            raise ConfigError(f"start_batch: expected >= 0, got {start_batch}")
+        if (rank is None) != (world is None) or (world is not None and not 0 <= rank < world):
+            raise ConfigError(f"rank, world: expected both unset or 0 <= rank < world, got {rank}, {world}")
         _validate_kinds(config)
         self.config = config
         self.split = split
@@ -119,6 +139,8 @@ class ThermalSynthDataset(IterableDataset):
         self.return_meta = return_meta
         self.block = block
         self.epoch = epoch
+        self.start_batch = start_batch
+        self.rank, self.world = rank, world
         self._state: _Worker | None = None
 
     # ------------------------------------------------------------------ stream
@@ -134,12 +156,18 @@ class ThermalSynthDataset(IterableDataset):
         start = self.epoch * self.num_samples if self.split == "train" else 0
         return start, start + self.num_samples
 
+    def indices(self, worker: int = 0, n_workers: int = 1) -> Iterator[int]:
+        """The sample indices loader worker ``worker`` of ``n_workers`` yields,
+        in order (:func:`shard_blocks` of this process's rank)."""
+        rank, world = _dist_rank_world() if self.rank is None else (self.rank, self.world)
+        start, stop = self._index_range()
+        for b in shard_blocks(-(-self.num_samples // self.block), rank, world, worker, n_workers, self.start_batch):
+            yield from range(start + b * self.block, min(start + (b + 1) * self.block, stop))
+
     def __iter__(self):
         info = get_worker_info()
         wid, nw = (info.id, info.num_workers) if info is not None else (0, 1)
-        rank, world = _dist_rank_world()
-        start, stop = self._index_range()
-        for i in shard_indices(start, stop, rank * nw + wid, world * nw, self.block):
+        for i in self.indices(wid, nw):
             yield self.sample(i)
 
     def __getstate__(self):

@@ -9,8 +9,8 @@ Stream. Epoch ``e`` reads the training indices ``[e * N, (e + 1) * N)``
 loader workers and ``R`` ranks, batch ``k`` of rank ``r`` is block
 ``(k // W) * R * W + r * W + k % W`` (the dataset's sharding). Every rank runs
 the same number of steps per epoch (the smallest rank's count), so DDP never
-waits on a rank that ran out. :class:`ClipStream` can restart that sequence at
-any batch ``k``: that is how ``--resume`` continues mid-epoch exactly.
+waits on a rank that ran out. The dataset's ``start_batch`` restarts that
+sequence at any batch ``k``: that is how ``--resume`` continues mid-epoch exactly.
 
 Files (rank 0 only) in ``train.out_dir``: ``config.yaml`` (the resolved config),
 ``last.pt`` (every epoch, and when stopped early), ``best.pt`` (best validation
@@ -80,25 +80,6 @@ class SetupError(Exception):
 # --------------------------------------------------------------------------- the stream
 
 
-def restart_blocks(n_blocks: int, rank: int, world: int, worker: int, n_workers: int,
-                   start_batch: int = 0) -> Iterator[int]:
-    """Block numbers (in order) that loader worker ``worker`` of rank ``rank``
-    reads when the rank's batch sequence restarts at batch ``start_batch``.
-
-    The uninterrupted rank reads block ``(k // W) * R * W + r * W + k % W`` as
-    its batch ``k`` (the dataset's sharding, batches taken round-robin from the
-    ``W`` workers). After a restart, worker ``w`` serves batches
-    ``k = start_batch + w + j * W``: a fixed residue ``(start_batch + w) % W``
-    and rows from ``(start_batch + w) // W`` on. With ``start_batch = 0`` this
-    is exactly the dataset's own ``shard_indices`` order.
-    """
-    shift = start_batch + worker
-    b = (shift // n_workers) * world * n_workers + rank * n_workers + shift % n_workers
-    while b < n_blocks:
-        yield b
-        b += world * n_workers
-
-
 def batches_per_rank(n_samples: int, block: int, rank: int, world: int, n_workers: int) -> int:
     """How many batches rank ``rank`` gets from ``n_samples`` indices: the
     blocks whose number modulo ``R * W`` falls in the rank's ``W`` shards."""
@@ -120,25 +101,16 @@ def shards_per_rank(cfg: Config) -> int:
 
 
 class ClipStream(ThermalSynthDataset):
-    """:class:`ThermalSynthDataset` that yields ``(clip, label, index)`` and can
-    start its rank's batch sequence at ``start_batch`` (mid-epoch resume).
-
-    ``rank``/``world`` are given explicitly (not read from the environment), so
-    that a stream can also be a whole split on one rank. ``block`` is the
-    loader's batch size, as for the dataset.
+    """:class:`ThermalSynthDataset` that yields ``(clip, label, index)``, its
+    rank given explicitly (not read from the environment), so that a stream
+    can also be a whole split on one rank. ``block`` is the loader's batch
+    size; ``start_batch`` restarts the rank's batch sequence (mid-epoch resume).
     """
 
     def __init__(self, config: Config, split: str, num_samples: int, block: int, rank: int = 0, world: int = 1,
                  epoch: int = 0, start_batch: int = 0) -> None:
-        super().__init__(config, split=split, num_samples=num_samples, block=block, epoch=epoch)
-        self.rank, self.world, self.start_batch = rank, world, start_batch
-
-    def indices(self, worker: int = 0, n_workers: int = 1) -> Iterator[int]:
-        """The sample indices this worker yields, in order."""
-        start, stop = self._index_range()
-        for b in restart_blocks(math.ceil(self.num_samples / self.block), self.rank, self.world, worker,
-                                n_workers, self.start_batch):
-            yield from range(start + b * self.block, min(start + (b + 1) * self.block, stop))
+        super().__init__(config, split=split, num_samples=num_samples, block=block, epoch=epoch,
+                         start_batch=start_batch, rank=rank, world=world)
 
     def __iter__(self):
         info = get_worker_info()
