@@ -7,17 +7,17 @@
 #   model trains beside it) limits training, so each epoch of 10,000 fresh
 #   clips is streamed once and replayed five more times from memory
 #   (train.passes; 640 MB of uint8 clips);
-# * a small batch-normalised CNN (thermalsynth_torch.train:small_cnn) instead of
-#   AlexNet or ResNet-18, which at lr 1e-3..1e-2 were still at chance after
-#   4,800 clips;
+# * a small batch-normalised CNN (thermalsynth_torch.train:small_cnn: seven
+#   conv layers, stride-2 first, global max + mean head) instead of AlexNet or
+#   ResNet-18, which at lr 1e-3..1e-2 were still at chance after 4,800 clips;
 # * AdamW with a onecycle learning-rate schedule: on 8,000 cached clips, six
 #   passes reached 93 % test accuracy against 90 % for SGD (lr 5e-3, momentum
 #   0.9) in the same steps;
 # * bfloat16 autocast on the CPU (train.amp): 1.5x the training steps per second.
-# Measured here: 94.95 % on 2,000 test clips in 10.6 min (without amp, 2 x
-# 9,000 clips x 5 passes: 94.2 % in 9.5 min). The misses are falls (sensitivity ~90 %,
-# specificity ~100 %): small, partly submerged people at the paper's faint
-# shader gain.
+# Measured here: 96.7 % on 2,000 test clips in 10.9 min (sensitivity 93.4 %,
+# specificity 100 %); the misses are small, partly submerged people at the
+# paper's faint shader gain. benchmarks/detector_variants.py compares the
+# architectures on the same clips.
 train:
   model: thermalsynth_torch.train:small_cnn
   optimizer: adamw

@@ -194,25 +194,46 @@ def learning_rate(tc, step: int, total_steps: int) -> float:
 # --------------------------------------------------------------------------- a small model
 
 
+def conv_bn_relu(in_ch: int, out_ch: int, stride: int = 1) -> list[nn.Module]:
+    """A 3x3 convolution (no bias: the batch norm has one), batch norm, ReLU."""
+    return [nn.Conv2d(in_ch, out_ch, 3, stride=stride, padding=1, bias=False), nn.BatchNorm2d(out_ch),
+            nn.ReLU(inplace=True)]
+
+
+class _GlobalMaxMean(nn.Module):
+    """``(B, C, H, W)`` -> ``(B, 2C)``: each channel's maximum over the image,
+    then its mean."""
+
+    def forward(self, x: Tensor) -> Tensor:
+        return torch.cat([x.amax(dim=(2, 3)), x.mean(dim=(2, 3))], dim=1)
+
+
 def small_cnn(num_classes: int = 2, in_channels: int = 3, width: int = 8) -> nn.Module:
     """A small batch-normalised CNN for CPU runs (``train.model:
     thermalsynth_torch.train:small_cnn``, configs/quick.yaml).
 
-    Four 3x3 conv-BN-ReLU stages, the first at full resolution (a fallen
-    person can be a dozen pixels), and a global *max* pool: a fall is a small
-    local event that an average over the whole water region would dilute.
-    Measured on 4,800 default clips, two passes, SGD lr 5e-3, batch 32: width
-    8 (16k parameters, 270 training samples/s on 2 cores) reached 0.84
-    validation accuracy, as did width 16 (61k, 126 samples/s), where AlexNet
-    and ResNet-18 at lr 1e-3..1e-2 were still at chance after one pass.
-    """
-    def stage(i: int, o: int) -> list[nn.Module]:
-        return [nn.Conv2d(i, o, 3, padding=1, bias=False), nn.BatchNorm2d(o), nn.ReLU(inplace=True)]
+    Seven 3x3 conv-BN-ReLU layers: a stride-2 first layer (no full-resolution
+    activations, which cost more memory traffic than arithmetic on a CPU),
+    then pairs at 1/2, 1/4 and 1/8 of the input and one at 1/16, so that the
+    receptive field (~100 input pixels) takes in the water around a person;
+    the head joins each channel's global maximum (a fall is a small local
+    event that an average over the water region would dilute) with its mean.
+    About 80k parameters at width 8.
 
+    ``benchmarks/detector_variants.py`` (8,000 training clips, six passes of
+    the quick recipe, 1,500 test clips, seeds 0 and 1): 94.9 / 93.7 % test
+    accuracy at 1.13x the training speed of the previous four-layer version
+    with a max-only head (91.6 / 91.7 %); a full-resolution first layer
+    instead of the stride 2 gives 95.4 / 95.6 % at 0.75x. In
+    configs/quick.yaml (20,000 fresh clips): 96.7 and 96.45 % (two seeds),
+    against 94.95 % for the previous version.
+    """
+    conv = conv_bn_relu
     w = width
-    return nn.Sequential(*stage(in_channels, w), nn.MaxPool2d(2), *stage(w, 2 * w), nn.MaxPool2d(2),
-                         *stage(2 * w, 4 * w), nn.MaxPool2d(2), *stage(4 * w, 4 * w),
-                         nn.AdaptiveMaxPool2d(1), nn.Flatten(), nn.Linear(4 * w, num_classes))
+    return nn.Sequential(*conv(in_channels, 2 * w, stride=2), *conv(2 * w, 2 * w), nn.MaxPool2d(2),
+                         *conv(2 * w, 4 * w), *conv(4 * w, 4 * w), nn.MaxPool2d(2),
+                         *conv(4 * w, 6 * w), *conv(6 * w, 6 * w), nn.MaxPool2d(2),
+                         *conv(6 * w, 8 * w), _GlobalMaxMean(), nn.Linear(16 * w, num_classes))
 
 
 # --------------------------------------------------------------------------- distributed
