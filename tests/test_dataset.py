@@ -106,8 +106,6 @@ def test_batch_order_independent_of_worker_count(ds):
 
 
 def test_labels_follow_geometry_and_no_nan():
-    from thermalsynth_torch.motion import com_world, min_body_z
-
     cfg = load_config(None, ["background.n_clips=8"])
     d = ThermalSynthDataset(cfg, num_samples=60, return_meta=True)
     n_fall = 0

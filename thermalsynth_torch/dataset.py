@@ -43,11 +43,10 @@ from .backgrounds import make_background_source
 from .config import Config, ConfigError, load_config
 from .postprocess import ForegroundPipeline
 from .scene import HarbourScene
-from .shader import MATERIAL_EMISSIVITY, ThermalShader
+from .shader import ThermalShader
 from .warp import water_homography
 
 SPLITS = {"train": 0, "val": 1, "test": 2}
-SKIN_PARTS = ("head", "hand")
 
 
 def _dist_rank_world() -> tuple[int, int]:
