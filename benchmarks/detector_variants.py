@@ -1,14 +1,17 @@
 """Detector architectures against accuracy and training speed on the same clips.
 
-Generates ``--train`` training and ``--test`` test clips of the default scene
-once (two DataLoader workers), then trains each variant on them with the
-quick recipe (configs/quick.yaml's train section: AdamW, onecycle, bfloat16
-autocast on the CPU, batch 32) for ``--passes`` passes and scores it on the
-test clips: accuracy, sensitivity, specificity, sensitivity by visible warped
-person pixels (the label's ``visible_px``), parameters, training samples/s.
+Generates ``--train`` training clips and ``--score`` clips of the
+validation split of the default scene once (two DataLoader workers), then
+trains each variant on them with the quick recipe (configs/quick.yaml's train
+section: AdamW, onecycle, bfloat16 autocast on the CPU, batch 32) for
+``--passes`` passes and scores it on the validation clips: accuracy,
+sensitivity, specificity, sensitivity by visible warped person pixels (the
+label's ``visible_px``), parameters, training samples/s. The validation split
+(not the test split) because this benchmark is where the architecture is
+chosen: the test split stays for reporting.
 Prints a table and writes benchmarks/results/detector_variants.json.
 
-    python benchmarks/detector_variants.py [--train 8000] [--test 1500] [--passes 6] [--seeds 0]
+    python benchmarks/detector_variants.py [--train 8000] [--score 1500] [--passes 6] [--seeds 0]
                                            [--variants previous pairs_half small_cnn full_res_first]
                                            [--cache clips.npz]
 
@@ -17,8 +20,8 @@ Variants (3x3 conv-BN-ReLU layers; ``P`` a 2x2 max pool):
   16, P, 32, P, 32, global max, linear;
 * ``pairs_half``: ``previous`` with a second layer at 1/2 and 1/4;
 * ``small_cnn``: :func:`thermalsynth_torch.train.small_cnn` (the default);
-* ``full_res_first``: ``small_cnn`` with a full-resolution first layer
-  (8 channels) and a pool instead of its stride 2.
+* ``full_res_first``: ``small_cnn``'s layers after a full-resolution first
+  layer (8 channels) and a pool instead of its stride-2 one (eight layers).
 
 The machine is shared: compare the samples/s of one run, as ratios.
 """
@@ -108,18 +111,18 @@ def train_and_score(name: str, seed: int, data: dict, passes: int) -> dict:
             for g in opt.param_groups:
                 g["lr"] = learning_rate(tc, step, total)
             with autocast(device, tc.amp):
-                loss = nn.functional.cross_entropy(model(xtr[idx].float() / 255), ytr[idx])
+                loss = nn.functional.cross_entropy(model(xtr[idx].float() / 255).float(), ytr[idx])
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
             step += 1
     seconds = time.perf_counter() - t0
     model.eval()
-    xte = torch.from_numpy(data["test"]["x"])
+    xte = torch.from_numpy(data["score"]["x"])
     with torch.no_grad(), autocast(device, tc.amp):
         pred = torch.cat([model(xte[i:i + 250].float() / 255).float().argmax(1)
                           for i in range(0, len(xte), 250)]).numpy()
-    y, vis = data["test"]["y"], data["test"]["vis"]
+    y, vis = data["score"]["y"], data["score"]["vis"]
     fall = y == 1
     by_vis = {}
     for lo, hi in VIS_BINS:
@@ -134,23 +137,25 @@ def train_and_score(name: str, seed: int, data: dict, passes: int) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--train", type=int, default=8000)
-    ap.add_argument("--test", type=int, default=1500)
+    ap.add_argument("--score", type=int, default=1500, help="validation clips to score on")
     ap.add_argument("--passes", type=int, default=6)
     ap.add_argument("--seeds", type=int, nargs="*", default=[0])
     ap.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=VARIANTS)
     ap.add_argument("--cache", type=Path, help="npz of the generated clips: read if it exists, else written")
     args = ap.parse_args()
+    if args.cache and args.cache.suffix != ".npz":
+        raise SystemExit(f"--cache {args.cache}: expected a file name ending in .npz")
 
     if args.cache and args.cache.exists():
         z = np.load(args.cache)
-        data = {s: {k: z[f"{s}_{k}"] for k in ("x", "y", "vis")} for s in ("train", "test")}
-        if len(data["train"]["y"]) != args.train or len(data["test"]["y"]) != args.test:
-            raise SystemExit(f"--cache {args.cache}: holds {len(data['train']['y'])} / {len(data['test']['y'])} "
-                             f"clips, not --train {args.train} / --test {args.test}")
+        data = {s: {k: z[f"{s}_{k}"] for k in ("x", "y", "vis")} for s in ("train", "score")}
+        if len(data["train"]["y"]) != args.train or len(data["score"]["y"]) != args.score:
+            raise SystemExit(f"--cache {args.cache}: holds {len(data['train']['y'])} / {len(data['score']['y'])} "
+                             f"clips, not --train {args.train} / --score {args.score}")
     else:
         t0 = time.perf_counter()
-        data = {"train": generate("train", args.train), "test": generate("test", args.test)}
-        print(f"generated {args.train} + {args.test} clips in {time.perf_counter() - t0:.0f} s")
+        data = {"train": generate("train", args.train), "score": generate("val", args.score)}
+        print(f"generated {args.train} training + {args.score} validation clips in {time.perf_counter() - t0:.0f} s")
         if args.cache:
             np.savez(args.cache, **{f"{s}_{k}": v for s, d in data.items() for k, v in d.items()})
 
@@ -173,7 +178,7 @@ def main() -> None:
     out = ROOT / "benchmarks" / "results"
     out.mkdir(parents=True, exist_ok=True)
     (out / "detector_variants.json").write_text(json.dumps(
-        {"meta": {"train": args.train, "test": args.test, "passes": args.passes, "torch": torch.__version__,
+        {"meta": {"train": args.train, "scored_on": f"val split, {args.score} clips", "passes": args.passes, "torch": torch.__version__,
                   "threads": torch.get_num_threads(), "recipe": "configs/quick.yaml train section"},
          "rows": rows}, indent=1))
 

@@ -10,14 +10,17 @@
 # * a small batch-normalised CNN (thermalsynth_torch.train:small_cnn: seven
 #   conv layers, stride-2 first, global max + mean head) instead of AlexNet or
 #   ResNet-18, which at lr 1e-3..1e-2 were still at chance after 4,800 clips;
-# * AdamW with a onecycle learning-rate schedule: on 8,000 cached clips, six
-#   passes reached 93 % test accuracy against 90 % for SGD (lr 5e-3, momentum
-#   0.9) in the same steps;
-# * bfloat16 autocast on the CPU (train.amp): 1.5x the training steps per second.
+# * AdamW with a onecycle learning-rate schedule: with the previous four-layer
+#   small CNN on 8,000 cached clips, six passes reached 93 % test accuracy
+#   against 90 % for SGD (lr 5e-3, momentum 0.9) in the same steps;
+# * bfloat16 autocast on the CPU (train.amp): 1.5-1.8x the training steps per
+#   second of float32 here.
 # Measured here: 96.7 % on 2,000 test clips in 10.9 min (sensitivity 93.4 %,
-# specificity 100 %); the misses are small, partly submerged people at the
-# paper's faint shader gain. benchmarks/detector_variants.py compares the
-# architectures on the same clips.
+# specificity 100 %; the architecture was chosen on part of these test clips)
+# and, with seed=1 (clips never used for any choice), 96.45 % in 11.7 min.
+# The misses are small, partly submerged people at the paper's faint shader
+# gain. benchmarks/detector_variants.py compares architectures on the same
+# clips, scored on the validation split.
 train:
   model: thermalsynth_torch.train:small_cnn
   optimizer: adamw

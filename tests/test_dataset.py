@@ -22,11 +22,16 @@ def test_shards_partition_the_split_for_any_worker_and_rank_count():
     for world in (1, 2, 3):
         for n_workers in (1, 2, 5):
             for block in (1, 4):
-                parts = [list(ThermalSynthDataset(cfg, num_samples=37, block=block, epoch=1, rank=r,
-                                                  world=world).indices(w, n_workers))
-                         for r in range(world) for w in range(n_workers)]
+                parts = []
+                for r in range(world):
+                    for w in range(n_workers):
+                        got = list(ThermalSynthDataset(cfg, num_samples=37, block=block, epoch=1, rank=r,
+                                                       world=world).indices(w, n_workers))
+                        # the documented rule: blocks congruent to r * W + w modulo R * W, in order
+                        assert got == [i for i in range(37, 74)
+                                       if ((i - 37) // block) % (world * n_workers) == r * n_workers + w]
+                        parts.append(got)
                 assert sorted(i for p in parts for i in p) == list(range(37, 74))
-                assert all(p == sorted(p) for p in parts)
     # block = batch size: worker w gets whole batches w, w + W, ...
     two = ThermalSynthDataset(cfg, num_samples=16, block=4, rank=0, world=1)
     assert list(two.indices(1, 2)) == [4, 5, 6, 7, 12, 13, 14, 15]
@@ -37,11 +42,17 @@ def test_shards_partition_the_split_for_any_worker_and_rank_count():
 def test_start_batch_continues_the_stream_where_it_left_off():
     cfg = load_config(None)
     full = list(ThermalSynthDataset(cfg, num_samples=30, block=4).indices())
-    assert list(ThermalSynthDataset(cfg, num_samples=30, block=4, start_batch=3).indices()) == full[12:]
+    resumed = ThermalSynthDataset(cfg, num_samples=30, block=4, start_batch=3)
+    assert list(resumed.indices()) == full[12:]
+    resumed.set_epoch(1)  # the next epoch is whole again
+    assert list(resumed.indices()) == [i + 30 for i in full]
+    resumed.set_epoch(1, start_batch=7)  # the last, short block
+    assert list(resumed.indices()) == [58, 59]
 
 
-@pytest.mark.parametrize("kwargs, names", [({"start_batch": -1}, "start_batch"), ({"rank": 2, "world": 2}, "rank"),
-                                           ({"rank": 0}, "rank, world")])
+@pytest.mark.parametrize("kwargs, names", [({"start_batch": -1}, "start_batch: expected >= 0, got -1"),
+                                           ({"rank": 2, "world": 2}, "rank, world: .* got 2, 2"),
+                                           ({"rank": 0}, "rank, world: expected both unset")])
 def test_bad_shard_arguments_are_refused(kwargs, names):
     with pytest.raises(ConfigError, match=names):
         ThermalSynthDataset(load_config(None), **kwargs)

@@ -92,6 +92,21 @@ def test_single_rank_order_does_not_depend_on_workers():
     assert seqs[0] == seqs[1] == seqs[2] == list(range(5, 17))
 
 
+def test_small_cnn_shapes_parameters_and_head():
+    net = T.small_cnn(num_classes=3, in_channels=1)
+    assert net(torch.rand(2, 1, 185, 115)).shape == (2, 3)
+    # width 8: seven 3x3 convolutions without bias 3-16-16-32-32-48-48-64, a batch norm (2 per
+    # channel) after each, and a linear layer on max + mean of 64 channels.
+    chans = [3, 16, 16, 32, 32, 48, 48, 64]
+    convs = sum(9 * a * b for a, b in zip(chans, chans[1:]))
+    expected = convs + 2 * sum(chans[1:]) + (2 * 64 * 2 + 2)
+    assert sum(p.numel() for p in T.small_cnn().parameters()) == expected == 79538
+    # the stride-2 first layer (93 x 58), then three pools: 46 x 29, 23 x 14, 11 x 7
+    assert T.small_cnn()[:-2](torch.rand(1, 3, 185, 115)).shape == (1, 64, 11, 7)
+    x = torch.randn(2, 5, 4, 3)
+    assert torch.equal(T._GlobalMaxMean()(x), torch.cat([x.flatten(2).max(2).values, x.flatten(2).mean(2)], 1))
+
+
 def test_steps_per_epoch_is_the_smallest_rank():
     assert T.steps_per_epoch(100, 10, 1, 2) == 10
     assert T.steps_per_epoch(101, 10, 1, 2) == 11  # the short last batch is kept on one rank

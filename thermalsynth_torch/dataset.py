@@ -144,9 +144,14 @@ class ThermalSynthDataset(IterableDataset):
 
     # ------------------------------------------------------------------ stream
 
-    def set_epoch(self, epoch: int) -> None:
-        """Use the indices of ``epoch`` (training split: fresh samples per epoch)."""
+    def set_epoch(self, epoch: int, start_batch: int = 0) -> None:
+        """Use the indices of ``epoch`` (training split: fresh samples per
+        epoch), from the rank's batch ``start_batch`` on (0: the whole epoch;
+        a ``start_batch`` given to the constructor applies to its epoch only)."""
+        if start_batch < 0:
+            raise ConfigError(f"start_batch: expected >= 0, got {start_batch}")
         self.epoch = epoch
+        self.start_batch = start_batch
 
     def __len__(self) -> int:
         return self.num_samples

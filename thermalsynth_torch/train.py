@@ -221,12 +221,12 @@ def small_cnn(num_classes: int = 2, in_channels: int = 3, width: int = 8) -> nn.
     About 80k parameters at width 8.
 
     ``benchmarks/detector_variants.py`` (8,000 training clips, six passes of
-    the quick recipe, 1,500 test clips, seeds 0 and 1): 94.9 / 93.7 % test
-    accuracy at 1.13x the training speed of the previous four-layer version
-    with a max-only head (91.6 / 91.7 %); a full-resolution first layer
-    instead of the stride 2 gives 95.4 / 95.6 % at 0.75x. In
-    configs/quick.yaml (20,000 fresh clips): 96.7 and 96.45 % (two seeds),
-    against 94.95 % for the previous version.
+    the quick recipe, 1,500 validation clips, seeds 0 and 1): 92.8 / 91.6 %
+    accuracy at 1.15x the training speed of the previous four-layer version
+    with a max-only head (90.1 / 89.8 %); a full-resolution first layer and a
+    pool instead of the stride 2 gives 93.9 / 93.7 % at 0.75x. In
+    configs/quick.yaml (20,000 fresh clips): 96.7 and 96.45 % on the test
+    split (two seeds), against 94.95 % for the previous version.
     """
     conv = conv_bn_relu
     w = width
@@ -810,8 +810,7 @@ class Trainer:
         replay = tc.passes > 1
         start = 0 if replay else pos.step
         stream = ClipStream(self.cfg, "train", self.cfg.dataset.epoch_size, tc.batch_size, d.rank, d.world,
-                            start_batch=start)
-        stream.set_epoch(pos.epoch)
+                            epoch=pos.epoch, start_batch=start)
         self.net.train()
         per_step = tc.batch_size * d.world
         bar = progress(total=self.steps * per_step, desc=f"epoch {pos.epoch}", main=d.main,
