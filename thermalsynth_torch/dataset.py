@@ -127,8 +127,6 @@ class ThermalSynthDataset(IterableDataset):
             raise ConfigError(f"num_samples: expected >= 0, got {num_samples}")
         if block < 1:
             raise ConfigError(f"block: expected >= 1, got {block}")
-        if start_batch < 0:
-            raise ConfigError(f"start_batch: expected >= 0, got {start_batch}")
         if (rank is None) != (world is None) or (world is not None and not 0 <= rank < world):
             raise ConfigError(f"rank, world: expected both unset or 0 <= rank < world, got {rank}, {world}")
         _validate_kinds(config)
@@ -137,8 +135,7 @@ class ThermalSynthDataset(IterableDataset):
         self.num_samples = config.dataset.epoch_size if num_samples is None else num_samples
         self.return_meta = return_meta
         self.block = block
-        self.epoch = epoch
-        self.start_batch = start_batch
+        self.set_epoch(epoch, start_batch)
         self.rank, self.world = rank, world
         self._state: _Worker | None = None
 
