@@ -19,7 +19,7 @@ Variants (3x3 conv-BN-ReLU layers; ``P`` a 2x2 max pool):
 * ``previous``: the small CNN before this benchmark — 8 full resolution, P,
   16, P, 32, P, 32, global max, linear;
 * ``pairs_half``: ``previous`` with a second layer at 1/2 and 1/4;
-* ``small_cnn``: :func:`thermalsynth_torch.train.small_cnn` (the default);
+* ``small_cnn``: :func:`thermalsynth_torch.models.small_cnn` (the default);
 * ``full_res_first``: ``small_cnn``'s layers after a full-resolution first
   layer (8 channels) and a pool instead of its stride-2 one (eight layers).
 
@@ -44,9 +44,10 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 from thermalsynth_torch import load_config  # noqa: E402
 from thermalsynth_torch.dataset import ThermalSynthDataset  # noqa: E402
-from thermalsynth_torch.models import FallDetector  # noqa: E402
-from thermalsynth_torch.train import (_GlobalMaxMean, autocast, conv_bn_relu as _conv, learning_rate,  # noqa: E402
-                                      make_optimizer, small_cnn)
+from thermalsynth_torch.models import FallDetector, small_cnn  # noqa: E402
+from thermalsynth_torch.models import GlobalMaxMean as _GlobalMaxMean  # noqa: E402
+from thermalsynth_torch.models import conv_bn_relu as _conv  # noqa: E402
+from thermalsynth_torch.trainer import autocast, learning_rate, make_optimizer  # noqa: E402
 
 BATCH = 32
 VIS_BINS = ((12, 25), (25, 50), (50, 100), (100, 200), (200, None))

@@ -22,7 +22,7 @@
 # gain. benchmarks/detector_variants.py compares architectures on the same
 # clips, scored on the validation split.
 train:
-  model: thermalsynth_torch.train:small_cnn
+  model: thermalsynth_torch.models:small_cnn
   optimizer: adamw
   lr: 0.003
   lr_schedule: onecycle

@@ -18,14 +18,36 @@ import torch
 from torch import nn
 
 from thermalsynth_torch import load_config
+from thermalsynth_torch.checkpoint import checkpoint_dict, load_detector
 from thermalsynth_torch.dataset import ThermalSynthDataset
-from thermalsynth_torch.evaluate import DatasetResult, DatasetSpec, Scores, confusion_png, load_checkpoint, main, \
-    paper_column, results_tables
-from thermalsynth_torch.metrics import accuracy, binary_metrics, confusion_matrix, nan_to_none, predict, \
-    sensitivity, specificity, threshold_for_sensitivity
+from thermalsynth_torch.evaluate import (
+    DatasetResult,
+    DatasetSpec,
+    Scores,
+    confusion_png,
+    main,
+    paper_column,
+    results_tables,
+)
+from thermalsynth_torch.metrics import (
+    accuracy,
+    binary_metrics,
+    confusion_matrix,
+    nan_to_none,
+    predict,
+    sensitivity,
+    specificity,
+    threshold_for_sensitivity,
+)
 from thermalsynth_torch.models import build_model
-from thermalsynth_torch.realdata import ClassesFolder, DataError, FrameGeometry, SequencesFolder, \
-    read_stack_image, write_stack_image
+from thermalsynth_torch.realdata import (
+    ClassesFolder,
+    DataError,
+    FrameGeometry,
+    SequencesFolder,
+    read_stack_image,
+    write_stack_image,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 N_SAMPLES = 8
@@ -68,7 +90,7 @@ def _write_classes(root: Path, images: list[np.ndarray], labels) -> Path:
     """``root/fall|no_fall/s<i>.png`` from (3, H, W) 8-bit frames."""
     for d in ("fall", "no_fall"):
         (root / d).mkdir(parents=True, exist_ok=True)
-    for i, (img, y) in enumerate(zip(images, labels)):
+    for i, (img, y) in enumerate(zip(images, labels, strict=True)):
         write_stack_image(root / ("fall" if y else "no_fall") / f"s{i}.png", img)
     return root
 
@@ -119,9 +141,7 @@ def checkpoint(synth, tmp_path_factory):
     name = f"{__name__}:tiny_net"
     model = build_model(name, 2, 3)
     path = tmp_path_factory.mktemp("ckpt") / "tiny.pt"
-    # As the trainer writes it: the backbone's state dict (extra keys are ignored).
-    torch.save({"model": model.backbone.state_dict(), "model_name": name, "num_classes": 2, "in_channels": 3,
-                "config": synth["cfg"].to_dict(), "epoch": 3, "kind": "best"}, path)
+    torch.save(checkpoint_dict("best", model.backbone, name, 2, 3, synth["cfg"], epoch=3), path)
     return path, model.eval()
 
 
@@ -130,7 +150,7 @@ def test_checkpoint_with_a_whole_detector_state_dict(checkpoint, synth, tmp_path
     ck = torch.load(path, weights_only=True)
     ck["model"] = {f"module.{k}": v for k, v in model.state_dict().items()}  # DDP-style, with "backbone."
     torch.save(ck, tmp_path / "whole.pt")
-    loaded = load_checkpoint(tmp_path / "whole.pt", ["eval.stride=2"], device="cpu")
+    loaded = load_detector(tmp_path / "whole.pt", ["eval.stride=2"], device="cpu")
     assert loaded.config.eval.stride == 2 and loaded.in_channels == 3
     x = torch.from_numpy(synth["clips"][:2])
     with torch.no_grad():
@@ -310,6 +330,10 @@ def test_cli_scores_equal_the_model_on_the_dataset_clips(synth, classes_full, se
     want = binary_metrics(synth["labels"], direct, thr)
     assert m["metrics"]["confusion_matrix"] == want["confusion_matrix"]
     assert m["metrics"]["accuracy"] == pytest.approx(want["accuracy"])
+    with torch.no_grad():  # the mean cross-entropy of the logits (8-bit images: nearly the clips')
+        loss = nn.functional.cross_entropy(model(torch.from_numpy(synth["clips"])),
+                                           torch.from_numpy(synth["labels"]).long())
+    assert m["metrics"]["loss"] == pytest.approx(float(loss), abs=2e-3)
     assert m["paper_column"] == "intentional_fall" and m["n_skipped"] == 0
     rows = {r["id"]: r for r in _read_csv(tmp_path / "intentional_fall_predictions.csv")}
     for i in range(N_SAMPLES):

@@ -20,8 +20,21 @@ import pytest  # noqa: E402
 import torch  # noqa: E402
 from torch import nn  # noqa: E402
 
+from thermalsynth_torch import load_config  # noqa: E402
 from thermalsynth_torch import train as T  # noqa: E402
-from thermalsynth_torch.dataset import shard_blocks  # noqa: E402
+from thermalsynth_torch.checkpoint import checkpoint_dict, load_detector  # noqa: E402
+from thermalsynth_torch.dataset import ThermalSynthDataset, shard_blocks  # noqa: E402
+from thermalsynth_torch.metrics import METRICS_KEYS, Metrics  # noqa: E402
+from thermalsynth_torch.models import build_model  # noqa: E402
+from thermalsynth_torch.trainer import (
+    DEBUG_ENV,
+    EXIT_BAD_INPUT,
+    Trainer,
+    autocast,
+    learning_rate,
+    make_optimizer,  # noqa: E402
+    steps_per_epoch,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
@@ -80,7 +93,7 @@ def test_restart_at_any_batch_continues_the_rank_sequence(world, workers):
     n_blocks = 23
     for rank in range(world):
         full = round_robin([list(shard_blocks(n_blocks, rank, world, w, workers)) for w in range(workers)])
-        assert len(full) == T.batches_per_rank(n_blocks * 5, 5, rank, world, workers)
+        assert sorted(full) == [b for b in range(n_blocks) if b // workers % world == rank]
         for start in range(len(full) + 1):
             resumed = round_robin([list(shard_blocks(n_blocks, rank, world, w, workers, start))
                                    for w in range(workers)])
@@ -92,65 +105,78 @@ def test_single_rank_order_does_not_depend_on_workers():
     assert seqs[0] == seqs[1] == seqs[2] == list(range(5, 17))
 
 
-def test_small_cnn_shapes_parameters_and_head():
-    net = T.small_cnn(num_classes=3, in_channels=1)
-    assert net(torch.rand(2, 1, 185, 115)).shape == (2, 3)
-    # width 8: seven 3x3 convolutions without bias 3-16-16-32-32-48-48-64, a batch norm (2 per
-    # channel) after each, and a linear layer on max + mean of 64 channels.
-    chans = [3, 16, 16, 32, 32, 48, 48, 64]
-    convs = sum(9 * a * b for a, b in zip(chans, chans[1:]))
-    expected = convs + 2 * sum(chans[1:]) + (2 * 64 * 2 + 2)
-    assert sum(p.numel() for p in T.small_cnn().parameters()) == expected == 79538
-    # the stride-2 first layer (93 x 58), then three pools: 46 x 29, 23 x 14, 11 x 7
-    assert T.small_cnn()[:-2](torch.rand(1, 3, 185, 115)).shape == (1, 64, 11, 7)
-    x = torch.randn(2, 5, 4, 3)
-    assert torch.equal(T._GlobalMaxMean()(x), torch.cat([x.flatten(2).max(2).values, x.flatten(2).mean(2)], 1))
-
-
 def test_steps_per_epoch_is_the_smallest_rank():
-    assert T.steps_per_epoch(100, 10, 1, 2) == 10
-    assert T.steps_per_epoch(101, 10, 1, 2) == 11  # the short last batch is kept on one rank
+    assert steps_per_epoch(100, 10, 1, 2) == 10
+    assert steps_per_epoch(101, 10, 1, 2) == 11  # the short last batch is kept on one rank
     # 11 blocks over 2 ranks x 1 worker: rank 0 gets 6, rank 1 gets 5.
-    assert [T.batches_per_rank(101, 10, r, 2, 1) for r in (0, 1)] == [6, 5]
-    assert T.steps_per_epoch(101, 10, 2, 1) == 5
+    assert steps_per_epoch(101, 10, 2, 1) == 5
+
+
+class IndexStream(ThermalSynthDataset):
+    """The dataset's sharding with the sample replaced by its index (no rendering)."""
+
+    def sample(self, index: int):
+        return torch.tensor(index)
+
+
+@pytest.mark.parametrize("n,block,world,workers", [(100, 10, 1, 2), (101, 10, 2, 1), (37, 4, 3, 2),
+                                                   (50, 7, 2, 3), (5, 8, 2, 2), (64, 8, 1, 0)])
+def test_steps_per_epoch_is_what_a_dataloader_yields(n, block, world, workers):
+    cfg = load_config()
+    counts, seen = [], []
+    for rank in range(world):
+        loader = torch.utils.data.DataLoader(IndexStream(cfg, "val", n, block=block, rank=rank, world=world),
+                                             batch_size=block, num_workers=workers,
+                                             multiprocessing_context="fork" if workers else None)
+        batches = list(loader)
+        counts.append(len(batches))
+        seen += [int(i) for b in batches for i in b]
+    assert sorted(seen) == list(range(n))  # the ranks' batches cover the split once
+    assert steps_per_epoch(n, block, world, max(workers, 1)) == min(counts)
 
 
 @pytest.mark.parametrize("total,warmup", [(100, 0.15), (937, 0.3), (7, 0.5)])
 def test_onecycle_rate_is_torchs_onecyclelr(total, warmup):
-    cfg = T.load_config(None, ["train.lr_schedule=onecycle", "train.lr=0.003", f"train.warmup_fraction={warmup}"])
+    cfg = load_config(None, ["train.lr_schedule=onecycle", "train.lr=0.003", f"train.warmup_fraction={warmup}"])
     p = nn.Parameter(torch.zeros(1))
     opt = torch.optim.SGD([p], lr=0.003)
     ref = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=0.003, total_steps=total, pct_start=warmup,
                                               cycle_momentum=False)
     for step in range(total):
-        assert T.learning_rate(cfg.train, step, total) == pytest.approx(opt.param_groups[0]["lr"], rel=1e-12)
+        assert learning_rate(cfg.train, step, total) == pytest.approx(opt.param_groups[0]["lr"], rel=1e-12)
         opt.step()
         ref.step()
-    const = T.load_config(None, ["train.lr=0.02"]).train
-    assert T.learning_rate(const, 0, 10) == T.learning_rate(const, 9, 10) == 0.02
+    const = load_config(None, ["train.lr=0.02"]).train
+    assert learning_rate(const, 0, 10) == learning_rate(const, 9, 10) == 0.02
 
 
 def test_amp_on_cpu_is_bfloat16_autocast():
     a, b = torch.randn(4, 4), torch.randn(4, 4)
-    with T.autocast(torch.device("cpu"), True):
+    with autocast(torch.device("cpu"), True):
         assert torch.mm(a, b).dtype == torch.bfloat16
-    with T.autocast(torch.device("cpu"), False):
+    with autocast(torch.device("cpu"), False):
         assert torch.mm(a, b).dtype == torch.float32
 
 
 def test_optimizer_choice():
     net = tiny_net(2, 3)
     for name, cls in (("sgd", torch.optim.SGD), ("adamw", torch.optim.AdamW)):
-        tc = T.load_config(None, [f"train.optimizer={name}", "train.weight_decay=0.01"]).train
-        opt = T.make_optimizer(net, tc)
+        tc = load_config(None, [f"train.optimizer={name}", "train.weight_decay=0.01"]).train
+        opt = make_optimizer(net, tc)
         assert type(opt) is cls and opt.param_groups[0]["weight_decay"] == 0.01
 
 
 def test_metrics_from_confusion():
-    m = T.Metrics(loss=0.5, confusion=[[8, 2], [1, 9]])
+    m = Metrics(loss=0.5, confusion=[[8, 2], [1, 9]])
     assert m.accuracy == pytest.approx(17 / 20)
     assert m.recall(1) == pytest.approx(0.9) and m.recall(0) == pytest.approx(0.8)
-    assert T.Metrics(0.0, [[3, 0], [0, 0]]).as_dict()["sensitivity"] is None
+    d = m.as_dict()
+    assert tuple(d) == METRICS_KEYS
+    assert (d["tn"], d["fp"], d["fn"], d["tp"], d["n"], d["loss"], d["threshold"]) == (8, 2, 1, 9, 20, 0.5, None)
+    assert Metrics(0.0, [[3, 0], [0, 0]]).as_dict()["sensitivity"] is None
+    # three outputs, labels 0 / 1: a fall predicted as class 2 is a missed fall, a no-fall one a false alarm
+    d = Metrics(0.1, [[5, 1, 2], [1, 6, 3], [0, 0, 0]]).as_dict()
+    assert (d["tn"], d["fp"], d["fn"], d["tp"]) == (5, 3, 4, 6) and d["accuracy"] == pytest.approx(11 / 18)
 
 
 # --------------------------------------------------------------------------- training runs
@@ -165,7 +191,7 @@ def test_short_run_learns_and_writes_its_files(tmp_path, capsys):
     assert T.main(args) == 0
     printed = capsys.readouterr().out
     assert "train:" in printed and TINY_NET in printed  # the resolved config is printed ...
-    saved = T.load_config(out / "config.yaml")  # ... and saved, loadable
+    saved = load_config(out / "config.yaml")  # ... and saved, loadable
     assert saved.train.model == TINY_NET and saved.shader.gain == 1.0
     log = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
     assert [r["epoch"] for r in log] == [0, 1]
@@ -174,15 +200,30 @@ def test_short_run_learns_and_writes_its_files(tmp_path, capsys):
     assert log[1]["train_loss"] < log[0]["train_loss"]
     assert max(r["val_acc"] for r in log) > 0.6
     test = json.loads((out / "test_metrics.json").read_text())
-    assert test["samples"] == 64 and sum(map(sum, test["confusion_matrix"])) == 64
-    assert test["accuracy"] > 0.6
+    m = test["metrics"]
+    assert m["n"] == 64 and sum(map(sum, m["confusion_matrix"])) == 64 and m["threshold"] is None
+    assert m["accuracy"] > 0.6 and m["tp"] + m["tn"] == round(m["accuracy"] * 64)
     for key in ("sensitivity", "specificity"):
-        assert 0.0 <= test[key] <= 1.0
+        assert 0.0 <= m[key] <= 1.0
     best = torch.load(out / "best.pt", weights_only=True)
     assert best["kind"] == "best" and best["best_val_acc"] == max(r["val_acc"] for r in log)
-    # best.pt's "model" loads as weights of the same model.
-    from thermalsynth_torch.models import build_model
-    build_model(TINY_NET, 2, 3, weights=out / "best.pt")
+    # best.pt's "model" loads as weights of the same model, and evaluate rebuilds the same detector from it.
+    net = build_model(TINY_NET, 2, 3, weights=out / "best.pt").eval()
+    loaded = load_detector(out / "best.pt", device="cpu")
+    assert loaded.model_name == TINY_NET and loaded.config.to_dict() == saved.to_dict()
+    x = torch.rand(4, 3, 185, 115)
+    with torch.no_grad():
+        assert torch.equal(loaded.model(x), net(x))
+    # evaluate scores the same 64 test clips (float, not 8-bit, at threshold 0.5): one metrics layout.
+    from thermalsynth_torch import evaluate as E
+    assert E.main(["--checkpoint", str(out / "best.pt"), "--synthetic-test", "64", "--device", "cpu",
+                   "--out", str(tmp_path / "eval")]) == 0
+    ev = json.loads((tmp_path / "eval" / "synthetic_metrics.json").read_text())
+    assert ev["metrics"].keys() == m.keys() == set(METRICS_KEYS)
+    assert ev["confusion_matrix_layout"] == test["confusion_matrix_layout"]
+    assert ev["metrics"]["n"] == 64 and ev["metrics"]["threshold"] == 0.5
+    assert abs(ev["metrics"]["tp"] + ev["metrics"]["tn"] - m["tp"] - m["tn"]) <= 2
+    assert ev["metrics"]["loss"] == pytest.approx(m["loss"], abs=0.02)
 
 
 @pytest.mark.parametrize("optim", [("train.lr=0.01",),
@@ -193,14 +234,14 @@ def test_resume_continues_the_same_stream_exactly(tmp_path, monkeypatch, optim):
     # an odd step with two workers (the restart must shift which worker goes first).
     # AdamW's moments and the onecycle rate (a function of the step) must carry over too.
     common = ("dataset.epoch_size=48", "train.num_workers=2", *optim)
-    monkeypatch.setenv(T.DEBUG_ENV, str(tmp_path / "dbg_full"))
+    monkeypatch.setenv(DEBUG_ENV, str(tmp_path / "dbg_full"))
     assert T.main(tiny(tmp_path / "full", *common)) == 0
-    monkeypatch.setenv(T.DEBUG_ENV, str(tmp_path / "dbg_part"))
+    monkeypatch.setenv(DEBUG_ENV, str(tmp_path / "dbg_part"))
     assert T.main(tiny(tmp_path / "part", *common) + ["--stop-after-steps", "4"]) == 0
     ck = torch.load(tmp_path / "part" / "last.pt", weights_only=True)
     assert (ck["epoch"], ck["step"], ck["sample_position"]) == (1, 1, 48 + 16)
     assert {"model", "optimizer", "rng", "config", "best_val_acc", "position"} <= set(ck)
-    monkeypatch.setenv(T.DEBUG_ENV, str(tmp_path / "dbg_resumed"))
+    monkeypatch.setenv(DEBUG_ENV, str(tmp_path / "dbg_resumed"))
     assert T.main(["--resume", str(tmp_path / "part" / "last.pt"), f"train.out_dir={tmp_path / 'resumed'}"]) == 0
 
     full = debug_record(tmp_path / "dbg_full")["train"]
@@ -223,7 +264,7 @@ def test_resume_continues_the_same_stream_exactly(tmp_path, monkeypatch, optim):
 def test_replay_passes_reshuffle_the_streamed_epoch_and_resume_exactly(tmp_path, monkeypatch):
     # 48 clips, batch 16: 3 streamed steps then 3 replayed per epoch; stop inside the replay.
     common = ("dataset.epoch_size=48", "train.num_workers=2", "train.passes=2", "train.lr=0.01")
-    monkeypatch.setenv(T.DEBUG_ENV, str(tmp_path / "dbg_full"))
+    monkeypatch.setenv(DEBUG_ENV, str(tmp_path / "dbg_full"))
     assert T.main(tiny(tmp_path / "full", *common)) == 0
     full = debug_record(tmp_path / "dbg_full")["train"]
     assert len(full) == 12
@@ -235,11 +276,11 @@ def test_replay_passes_reshuffle_the_streamed_epoch_and_resume_exactly(tmp_path,
         assert sorted(replayed) == streamed and replayed != streamed  # each once more, reshuffled
     assert [i for s in full[3:6] for i in s["indices"]] != [i - 48 for s in full[9:12] for i in s["indices"]]
 
-    monkeypatch.setenv(T.DEBUG_ENV, str(tmp_path / "dbg_part"))
+    monkeypatch.setenv(DEBUG_ENV, str(tmp_path / "dbg_part"))
     assert T.main(tiny(tmp_path / "part", *common) + ["--stop-after-steps", "4"]) == 0
     ck = torch.load(tmp_path / "part" / "last.pt", weights_only=True)
     assert (ck["epoch"], ck["step"], ck["sample_position"]) == (0, 4, 48)
-    monkeypatch.setenv(T.DEBUG_ENV, str(tmp_path / "dbg_resumed"))
+    monkeypatch.setenv(DEBUG_ENV, str(tmp_path / "dbg_resumed"))
     assert T.main(["--resume", str(tmp_path / "part" / "last.pt"), f"train.out_dir={tmp_path / 'resumed'}"]) == 0
     resumed = debug_record(tmp_path / "dbg_resumed")["train"]
     # The store is rebuilt from the stream, so the replayed batches are the same clips in the same order.
@@ -250,20 +291,20 @@ def test_replay_passes_reshuffle_the_streamed_epoch_and_resume_exactly(tmp_path,
 
 def test_replay_store_too_large_is_refused_before_training(tmp_path, capsys):
     code = T.main(tiny(tmp_path / "big", "train.passes=2", "dataset.epoch_size=300000"))
-    assert code == T.EXIT_BAD_INPUT
+    assert code == EXIT_BAD_INPUT
     err = capsys.readouterr().err
     assert "train.passes=2" in err and "dataset.epoch_size" in err and "GiB" in err
 
 
 def test_sigterm_finishes_the_step_and_writes_a_mid_epoch_checkpoint(tmp_path, monkeypatch):
-    real_step = T.Trainer.step
+    real_step = Trainer.step
 
     def step(self, x, y):  # the signal arrives in the middle of the second step
         if self.pos.step == 1:
             os.kill(os.getpid(), signal.SIGTERM)
         real_step(self, x, y)
 
-    monkeypatch.setattr(T.Trainer, "step", step)
+    monkeypatch.setattr(Trainer, "step", step)
     before = signal.getsignal(signal.SIGTERM)
     assert T.main(tiny(tmp_path / "run", "dataset.epoch_size=64", "train.epochs=1")) == 128 + signal.SIGTERM
     assert signal.getsignal(signal.SIGTERM) is before  # handlers restored
@@ -273,7 +314,7 @@ def test_sigterm_finishes_the_step_and_writes_a_mid_epoch_checkpoint(tmp_path, m
 
 def test_ddp_two_processes_on_gloo(tmp_path):
     out, dbg = tmp_path / "ddp", tmp_path / "dbg"
-    env = {**os.environ, T.DEBUG_ENV: str(dbg), "PYTHONPATH": os.pathsep.join([str(TESTS), str(REPO)]),
+    env = {**os.environ, DEBUG_ENV: str(dbg), "PYTHONPATH": os.pathsep.join([str(TESTS), str(REPO)]),
            "OMP_NUM_THREADS": "1"}
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
            str(REPO / "train.py"), *tiny(out, "dataset.epoch_size=64", "train.batch_size=8", "train.epochs=1",
@@ -284,7 +325,7 @@ def test_ddp_two_processes_on_gloo(tmp_path):
     ck = torch.load(out / "last.pt", weights_only=True)
     assert ck["world_size"] == 2 and ck["epoch"] == 1 and len(ck["rng"]) == 2
     assert (out / "best.pt").is_file() and (out / "test_metrics.json").is_file()
-    assert json.loads((out / "test_metrics.json").read_text())["samples"] == 16
+    assert json.loads((out / "test_metrics.json").read_text())["metrics"]["n"] == 16
     ranks = [debug_record(dbg, r) for r in (0, 1)]
     seen = [[i for s in rec["train"] for i in s["indices"]] for rec in ranks]
     assert len(seen[0]) == len(seen[1]) == 32  # 4 steps of 8 on each rank
@@ -309,8 +350,10 @@ def test_bad_input_exits_2_before_training(tmp_path, capsys, override, names):
     (tmp_path / "empty_bg").mkdir()
     extra = override.format(missing=tmp_path / "missing.pt", empty=tmp_path / "empty_bg").split()
     assert T.main(tiny(tmp_path / "run", *extra)) == 2
-    err = capsys.readouterr().err.strip()
+    printed, err = capsys.readouterr()
+    err = err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("train.py: error:"), err
+    assert printed == ""  # checked before the resolved config is printed
     for name in names:
         assert name in err
     assert not (tmp_path / "run" / "last.pt").exists()
@@ -326,10 +369,34 @@ def test_cli_exit_code_and_message(tmp_path):
                            capture_output=True, text=True, timeout=120)
         assert r.returncode == 2, (args, r.stderr)
         assert name in r.stderr.strip().splitlines()[-1]
+        assert r.stdout == ""  # the error comes before any config is printed
+
+
+@pytest.mark.parametrize("module,usage", [("thermalsynth_torch.train", "usage: train.py"),
+                                          ("thermalsynth_torch.evaluate", "usage: evaluate.py")])
+def test_python_m_entry_points_print_usage(tmp_path, module, usage):
+    r = subprocess.run([sys.executable, "-m", module, "--help"], cwd=tmp_path, capture_output=True, text=True,
+                       timeout=120, env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith(usage) and "--help" in r.stdout
 
 
 def test_resume_refuses_a_changed_batch_size(tmp_path, capsys):
     ck = tmp_path / "last.pt"
-    torch.save({"format": T.CHECKPOINT_FORMAT, "kind": "last", "config": T.load_config().to_dict()}, ck)
+    torch.save(checkpoint_dict("last", tiny_net(2, 3), TINY_NET, 2, 3, load_config()), ck)
     assert T.main(["--resume", str(ck), "train.batch_size=8"]) == 2
     assert "train.batch_size" in capsys.readouterr().err
+    torch.save(checkpoint_dict("best", tiny_net(2, 3), TINY_NET, 2, 3, load_config()), ck)
+    assert T.main(["--resume", str(ck)]) == 2
+    assert "resume from last.pt" in capsys.readouterr().err
+
+
+def test_resume_sees_the_moved_small_cnn_as_the_same_model(tmp_path):
+    # A checkpoint of configs/quick.yaml from before small_cnn moved to models.py names the old path.
+    old = load_config(REPO / "configs" / "quick.yaml", ["train.model=thermalsynth_torch.train:small_cnn"])
+    ck = tmp_path / "last.pt"
+    torch.save(checkpoint_dict("last", nn.Linear(1, 1), old.train.model, 2, 3, old), ck)
+    cfg, _ = T.resolve_config(T.parse_args(["--resume", str(ck), "--config", str(REPO / "configs" / "quick.yaml")]))
+    assert cfg.train.model == "thermalsynth_torch.models:small_cnn"
+    with pytest.raises(T.SetupError, match="train.model"):
+        T.resolve_config(T.parse_args(["--resume", str(ck), "train.model=resnet18"]))

@@ -1,14 +1,18 @@
 """Evaluate a trained fall detector on real footage and on the synthetic test
 split (paper 4.1, 4.2, 5: Tables 2 and 3, Fig. 6).
 
-``python evaluate.py --checkpoint FILE --data DIR ...`` (see :func:`build_parser`).
+``python evaluate.py --checkpoint FILE --data DIR ...`` (or ``python -m
+thermalsynth_torch.evaluate``; see :func:`build_parser`); the checkpoint is
+read by :func:`~thermalsynth_torch.checkpoint.load_detector`.
 For each dataset it scores every clip with the fall probability
 ``softmax(logits)[:, 1]``, predicts a fall where that is ``>= threshold``
 (:mod:`~thermalsynth_torch.metrics` conventions), and writes into ``--out``:
 
-- ``<dataset>_metrics.json``: counts, confusion matrix, accuracy, sensitivity,
-  specificity (fractions; ``null`` where undefined), the threshold and how it
-  was chosen, skipped and ignored input, the paper's numbers;
+- ``<dataset>_metrics.json``: under ``metrics`` the layout every metrics
+  file shares (:func:`~thermalsynth_torch.metrics.metrics_from_confusion`:
+  counts, confusion matrix, accuracy, sensitivity, specificity as fractions,
+  ``null`` where undefined, the threshold, the mean cross-entropy), how the
+  threshold was chosen, skipped and ignored input, the paper's numbers;
 - ``<dataset>_confusion.png``: the 2x2 confusion matrix like the paper's Fig. 6;
 - ``<dataset>_predictions.csv``: one row per clip (id, label, score, pred);
 - ``results.md`` / ``results.json``: Tables 2 and 3 in the paper's layout, our
@@ -30,21 +34,22 @@ import csv
 import dataclasses
 import json
 import math
-import pickle
 import re
 import sys
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Mapping, Sequence
+from typing import Any
 
 import cv2
 import numpy as np
 import torch
 
-from .config import Config, ConfigError, config_from_dict, parse_override
-from .metrics import CM_ROWS, binary_metrics, nan_to_none, percent, threshold_for_sensitivity
+from .checkpoint import LoadedCheckpoint, load_detector
+from .config import Config, ConfigError
+from .distributed import SetupError
+from .metrics import CM_LAYOUT, CM_ROWS, binary_metrics, nan_to_none, percent, threshold_for_sensitivity
 from .realdata import CHANNEL_ORDERS, DataError, FrameGeometry, Sample, open_folder
 
-REQUIRED_KEYS = ("model", "model_name", "num_classes", "in_channels", "config")
 PAPER_COLUMNS = ("synthetic", "intentional_fall", "dummy")
 COLUMN_TITLES = {"synthetic": "Synthetic", "intentional_fall": "Intentional Fall", "dummy": "Dummy"}
 NETWORK_TITLES = {"alexnet": "AlexNet", "resnet18": "ResNet-18"}
@@ -68,121 +73,18 @@ class EvalError(Exception):
     """A problem that ends the run with exit status 2; one line, naming the file."""
 
 
-# --------------------------------------------------------------------------- checkpoint
-
-
-@dataclasses.dataclass
-class LoadedCheckpoint:
-    """A rebuilt detector (eval mode, on ``device``) and its resolved config."""
-
-    path: Path
-    model: torch.nn.Module
-    model_name: str
-    num_classes: int
-    in_channels: int
-    config: Config
-    device: torch.device
-
-
-def _merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict:
-    out = dict(base)
-    for k, v in update.items():
-        out[k] = _merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) else v
-    return out
-
-
-def resolve_device(name: str) -> torch.device:
-    """``auto`` -> CUDA when available, else CPU; otherwise ``torch.device(name)``."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    try:
-        return torch.device(name)
-    except RuntimeError as e:
-        raise EvalError(f"--device {name!r}: {e}") from None
-
-
-def _strip_prefixes(state: Mapping[str, Any]) -> dict:
-    """Drop the wrappers' key prefixes (DDP ``module.``, ``torch.compile``'s
-    ``_orig_mod.``) so a wrapped model's state dict loads into a bare one."""
-    state = dict(state)
-    for prefix in ("module.", "_orig_mod."):
-        if state and all(k.startswith(prefix) for k in state):
-            state = {k[len(prefix):]: v for k, v in state.items()}
-    return state
-
-
-def _read_checkpoint(p: Path, trust: bool) -> dict:
-    if not p.is_file():
-        raise EvalError(f"{p}: checkpoint file does not exist" if not p.exists() else f"{p}: not a file")
-    try:
-        ckpt = torch.load(p, map_location="cpu", weights_only=not trust)
-    except pickle.UnpicklingError as e:
-        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise EvalError(f"{p}: a safe (weights-only) load refuses this checkpoint ({first}); "
-                        "pass --trust-checkpoint if you trust the file") from None
-    except Exception as e:  # torch raises many types for a file that is not a checkpoint
-        raise EvalError(f"{p}: not a readable torch checkpoint ({type(e).__name__}: "
-                        f"{str(e).strip().splitlines()[0] if str(e).strip() else ''})") from None
-    if not isinstance(ckpt, dict):
-        raise EvalError(f"{p}: checkpoint is a {type(ckpt).__name__}, expected a dict with keys "
-                        f"{', '.join(REQUIRED_KEYS)}")
-    missing = [k for k in REQUIRED_KEYS if k not in ckpt]
-    if missing:
-        raise EvalError(f"{p}: checkpoint lacks key(s) {', '.join(missing)} "
-                        f"(expected {', '.join(REQUIRED_KEYS)})")
-    for key, tp in (("model", Mapping), ("model_name", str), ("num_classes", int), ("in_channels", int),
-                    ("config", Mapping)):
-        if not isinstance(ckpt[key], tp) or isinstance(ckpt[key], bool):
-            raise EvalError(f"{p}: checkpoint key {key!r} is a {type(ckpt[key]).__name__}, expected {tp.__name__}")
-    return ckpt
-
-
-def load_checkpoint(path: str | Path, overrides: Sequence[str] = (), device: str = "auto",
-                    trust: bool = False) -> LoadedCheckpoint:
-    """Rebuild the detector of a trainer checkpoint; ``overrides`` are
-    ``section.key=value`` applied on top of the checkpoint's own config."""
-    p = Path(path)
-    ckpt = _read_checkpoint(p, trust)
-    try:
-        data = dict(ckpt["config"])
-        for ov in overrides:
-            data = _merge(data, parse_override(ov))
-        cfg = config_from_dict(data)
-    except ConfigError as e:
-        raise EvalError(f"{p}: config: {e}") from None
-    try:
-        from .models import build_model
-
-        model = build_model(ckpt["model_name"], ckpt["num_classes"], ckpt["in_channels"])
-    except Exception as e:  # a custom factory may raise anything
-        raise EvalError(f"{p}: cannot rebuild model {ckpt['model_name']!r}: {e}") from None
-    state = _strip_prefixes(ckpt["model"])
-    # The trainer saves the backbone's state dict (FallDetector's normalisation
-    # has no parameters); a whole FallDetector's state dict loads as well.
-    target = model if any(k.startswith("backbone.") for k in state) else model.backbone
-    missing, unexpected = target.load_state_dict(state, strict=False)
-    if missing or unexpected:
-        raise EvalError(f"{p}: weights do not fit {ckpt['model_name']!r} with {ckpt['num_classes']} classes and "
-                        f"{ckpt['in_channels']} input frames: {len(missing)} missing (e.g. {missing[:2]}), "
-                        f"{len(unexpected)} unexpected keys (e.g. {unexpected[:2]})")
-    if cfg.clip.n_frames != ckpt["in_channels"]:
-        raise EvalError(f"{p}: config clip.n_frames {cfg.clip.n_frames} differs from the model's "
-                        f"in_channels {ckpt['in_channels']}")
-    dev = resolve_device(device)
-    model.to(dev).eval()
-    return LoadedCheckpoint(p, model, ckpt["model_name"], ckpt["num_classes"], ckpt["in_channels"], cfg, dev)
-
-
 # --------------------------------------------------------------------------- scoring
 
 
 @dataclasses.dataclass
 class Scores:
-    """Per-clip fall probabilities, labels and ids of one dataset, in order."""
+    """Per-clip fall probabilities, labels and ids of one dataset, in order,
+    and the mean cross-entropy of the logits (None: not computed)."""
 
     scores: np.ndarray  # float64 (N,), fall probability in [0, 1]
     labels: np.ndarray  # int64 (N,)
     idents: list[str]
+    loss: float | None = None
 
 
 def _batches(samples: Iterable[Sample], batch_size: int) -> Iterator[tuple[torch.Tensor, list[int], list[str]]]:
@@ -199,15 +101,19 @@ def _batches(samples: Iterable[Sample], batch_size: int) -> Iterator[tuple[torch
 @torch.inference_mode()
 def score_batches(model: torch.nn.Module, batches: Iterable[tuple[torch.Tensor, Sequence[int], Sequence[str]]],
                   device: torch.device) -> Scores:
-    """Fall probability ``softmax(logits)[:, 1]`` of every clip (float64)."""
-    scores, labels, idents = [], [], []
+    """Fall probability ``softmax(logits)[:, 1]`` of every clip (float64)
+    and the mean cross-entropy (as the trainer's validation loss)."""
+    scores, labels, idents, loss_sum = [], [], [], 0.0
     for x, y, ids in batches:
-        logits = model(x.to(device, torch.float32))
-        scores.append(torch.softmax(logits.float(), dim=1)[:, 1].double().cpu().numpy())
-        labels += [int(v) for v in y]
+        logits = model(x.to(device, torch.float32)).float()
+        scores.append(torch.softmax(logits, dim=1)[:, 1].double().cpu().numpy())
+        y = [int(v) for v in y]
+        loss_sum += torch.nn.functional.cross_entropy(logits, torch.tensor(y, device=logits.device),
+                                                      reduction="sum").item()
+        labels += y
         idents += list(ids)
     s = np.concatenate(scores) if scores else np.zeros(0, np.float64)
-    return Scores(s, np.asarray(labels, np.int64), idents)
+    return Scores(s, np.asarray(labels, np.int64), idents, loss_sum / len(labels) if labels else None)
 
 
 class _IndexedSynth(torch.utils.data.Dataset):
@@ -342,7 +248,7 @@ def choose_threshold(ck: LoadedCheckpoint, args: argparse.Namespace) -> tuple[fl
         thr = threshold_for_sensitivity(sc.labels, sc.scores, target)
     except ValueError as e:
         raise EvalError(f"{info['source']}: {e}") from None
-    val = nan_to_none(binary_metrics(sc.labels, sc.scores, thr))
+    val = nan_to_none(binary_metrics(sc.labels, sc.scores, thr, sc.loss))
     return thr, {"mode": "target_sensitivity", "target_sensitivity": target, "validation": info["source"],
                  "validation_metrics": val, "validation_skipped": info.get("n_skipped", 0)}
 
@@ -483,7 +389,7 @@ def _write_predictions(path: Path, sc: Scores, threshold: float) -> None:
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["id", "label", "score", "pred"])
-        for i, y, s in zip(sc.idents, sc.labels, sc.scores):
+        for i, y, s in zip(sc.idents, sc.labels, sc.scores, strict=True):
             w.writerow([i, int(y), f"{s:.6f}", int(s >= threshold)])
 
 
@@ -577,7 +483,7 @@ def run(args: argparse.Namespace) -> int:
     specs = _specs(args)
     if not specs:
         raise EvalError("nothing to evaluate: give --data DIR and/or --synthetic-test N")
-    ck = load_checkpoint(args.checkpoint, args.overrides, args.device, args.trust_checkpoint)
+    ck = load_detector(args.checkpoint, args.overrides, args.device, args.trust_checkpoint)
     if not 1 <= args.min_overlap <= ck.in_channels:
         raise EvalError(f"--min-overlap must be in [1, {ck.in_channels}], got {args.min_overlap}")
     out = Path(args.out) if args.out else ck.path.parent / "eval"
@@ -598,7 +504,7 @@ def run(args: argparse.Namespace) -> int:
                 raise EvalError(msg)
             _warn(f"{msg}; dataset left out")
             continue
-        m = binary_metrics(sc.labels, sc.scores, threshold)
+        m = binary_metrics(sc.labels, sc.scores, threshold, sc.loss)
         for cls, count in (("fall", m["n_fall"]), ("no fall", m["n_no_fall"])):
             if count == 0:
                 _warn(f"{key}: no {cls} samples; {'sensitivity' if cls == 'fall' else 'specificity'} is undefined")
@@ -612,8 +518,7 @@ def run(args: argparse.Namespace) -> int:
         _write_json(out / f"{key}_metrics.json", {
             "dataset": key, "name": spec.name, "paper_column": col, "checkpoint": str(ck.path),
             "model_name": ck.model_name, "metrics": m, "threshold_selection": thr_info,
-            "confusion_matrix_layout": {"rows": "true " + ", ".join(CM_ROWS),
-                                        "columns": "predicted " + ", ".join(CM_ROWS)},
+            "confusion_matrix_layout": CM_LAYOUT,
             "paper": PAPER_RESULTS.get(ck.model_name, {}).get(col) if col else None, **info,
         })
     if not results:
@@ -643,6 +548,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return run(args)
-    except (EvalError, DataError, ConfigError) as e:
+    except (EvalError, DataError, ConfigError, SetupError) as e:
         print(f"evaluate.py: error: {_one_line(e)}", file=sys.stderr)
         return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

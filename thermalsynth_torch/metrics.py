@@ -13,10 +13,15 @@ Conventions, used everywhere in the evaluation:
   for sensitivity, no non-falls for specificity, no samples for accuracy) is
   ``nan``, which :func:`nan_to_none` turns into JSON ``null``.
 
+One layout for every metrics JSON (the trainer's ``test_metrics.json``,
+the ``metrics`` of evaluate's ``<dataset>_metrics.json`` and ``results.json``):
+:data:`METRICS_KEYS`, made by :func:`metrics_from_confusion`.
+
 Pure functions over numpy arrays or torch tensors; nothing here reads files.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -26,6 +31,12 @@ ArrayLike = Any  # numpy array, torch tensor, or a sequence of numbers
 
 CM_ROWS = ("no fall", "fall")
 """Row (true) and column (predicted) order of :func:`confusion_matrix`."""
+CM_LAYOUT = {"rows": "true " + ", ".join(CM_ROWS), "columns": "predicted " + ", ".join(CM_ROWS)}
+"""How a metrics JSON file describes its ``confusion_matrix``."""
+
+METRICS_KEYS = ("threshold", "n", "n_fall", "n_no_fall", "tp", "fn", "fp", "tn", "confusion_matrix", "accuracy",
+                "sensitivity", "specificity", "loss")
+"""The keys of a metrics dict (:func:`metrics_from_confusion`), in order."""
 
 
 def _as_numpy(x: ArrayLike, name: str) -> np.ndarray:
@@ -77,9 +88,10 @@ def _ratio(num: int, den: int) -> float:
 
 
 def accuracy(cm: np.ndarray) -> float:
-    """(TP + TN) / all samples; ``nan`` for an empty matrix."""
+    """(TP + TN) / all samples (the diagonal's share of any ``K x K``
+    matrix); ``nan`` for an empty matrix."""
     cm = np.asarray(cm)
-    return _ratio(int(cm[0, 0] + cm[1, 1]), int(cm.sum()))
+    return _ratio(int(np.trace(cm)), int(cm.sum()))
 
 
 def sensitivity(cm: np.ndarray) -> float:
@@ -94,28 +106,76 @@ def specificity(cm: np.ndarray) -> float:
     return _ratio(int(cm[0, 0]), int(cm[0].sum()))
 
 
-def binary_metrics(labels: ArrayLike, scores: ArrayLike, threshold: float) -> dict:
-    """Everything the reports need for one dataset at one threshold.
+def metrics_from_confusion(cm: ArrayLike, threshold: float | None, loss: float | None = None) -> dict:
+    """The metrics dict (:data:`METRICS_KEYS`) of a confusion matrix.
 
-    Returns a dict: ``threshold``, ``n``, ``n_fall``, ``n_no_fall``, ``tp``,
-    ``fn``, ``fp``, ``tn``, ``confusion_matrix`` (nested list, see
-    :data:`CM_ROWS`), ``accuracy``, ``sensitivity``, ``specificity``
-    (fractions; ``nan`` where undefined).
+    ``cm``: ``K x K`` counts, rows true, columns predicted, class 0 no fall and
+    1 fall (:data:`CM_ROWS`; ``K`` > 2 only for a trainer with more outputs
+    than labels). ``threshold``: the fall score at or above which a fall was
+    predicted, or None where the prediction was the logits' argmax (the
+    trainer's). ``loss``: mean cross-entropy of the logits, or None where not
+    computed.
+
+    ``tp`` / ``fn``: falls predicted fall / not fall; ``tn`` / ``fp``: no-fall
+    clips predicted no fall / not no fall (with two classes, the 2x2 matrix
+    ``[[tn, fp], [fn, tp]]``). Rates are fractions, ``nan`` where undefined.
     """
-    y = _labels(labels)
-    s = _scores(scores, y.shape[0])
-    cm = confusion_matrix(y, predict(s, threshold))
+    cm = np.asarray(cm, dtype=np.int64)
+    if cm.ndim != 2 or cm.shape[0] != cm.shape[1] or cm.shape[0] < 2:
+        raise ValueError(f"confusion matrix: expected K x K with K >= 2, got shape {cm.shape}")
+    tp, tn = int(cm[1, 1]), int(cm[0, 0])
+    n_fall, n_no_fall = int(cm[1].sum()), int(cm[0].sum())
     return {
-        "threshold": float(threshold),
+        "threshold": None if threshold is None else float(threshold),
         "n": int(cm.sum()),
-        "n_fall": int(cm[1].sum()),
-        "n_no_fall": int(cm[0].sum()),
-        "tp": int(cm[1, 1]), "fn": int(cm[1, 0]), "fp": int(cm[0, 1]), "tn": int(cm[0, 0]),
+        "n_fall": n_fall,
+        "n_no_fall": n_no_fall,
+        "tp": tp, "fn": n_fall - tp, "fp": n_no_fall - tn, "tn": tn,
         "confusion_matrix": cm.tolist(),
         "accuracy": accuracy(cm),
         "sensitivity": sensitivity(cm),
         "specificity": specificity(cm),
+        "loss": None if loss is None else float(loss),
     }
+
+
+def binary_metrics(labels: ArrayLike, scores: ArrayLike, threshold: float, loss: float | None = None) -> dict:
+    """Everything the reports need for one dataset at one threshold: the
+    metrics dict (:func:`metrics_from_confusion`) of ``pred = score >=
+    threshold``."""
+    y = _labels(labels)
+    s = _scores(scores, y.shape[0])
+    return metrics_from_confusion(confusion_matrix(y, predict(s, threshold)), threshold, loss)
+
+
+@dataclasses.dataclass
+class Metrics:
+    """Mean loss and ``K x K`` confusion matrix (rows: true class, columns:
+    predicted) of a model's argmax decisions, summed over ranks (the
+    trainer's validation and test); accuracy, sensitivity (recall of fall,
+    class 1) and specificity (recall of no fall, class 0) follow from it."""
+
+    loss: float
+    confusion: list[list[int]]
+
+    @property
+    def count(self) -> int:
+        return sum(map(sum, self.confusion))
+
+    @property
+    def accuracy(self) -> float:
+        """Share of correct decisions; 0 for an empty set (it never improves on a model)."""
+        return sum(self.confusion[k][k] for k in range(len(self.confusion))) / max(self.count, 1)
+
+    def recall(self, k: int) -> float:
+        """Share of class ``k`` predicted ``k``; ``nan`` without samples of ``k``."""
+        row = self.confusion[k]
+        return row[k] / sum(row) if sum(row) else float("nan")
+
+    def as_dict(self) -> dict:
+        """The metrics dict (:func:`metrics_from_confusion`; argmax decisions:
+        ``threshold`` None), JSON-ready (``nan`` as None)."""
+        return nan_to_none(metrics_from_confusion(self.confusion, None, self.loss))
 
 
 def threshold_for_sensitivity(labels: ArrayLike, scores: ArrayLike, target: float) -> float:

@@ -1,21 +1,14 @@
 """Train a fall detector on clips streamed from :class:`ThermalSynthDataset`
-(paper 3.5, 4.3): SGD, best-validation model kept, a synthetic test split
-evaluated at the end, exact resume, DDP under ``torchrun``.
+(paper 3.5, 4.3): the command line of :class:`~thermalsynth_torch.trainer.Trainer`.
 
     python train.py --config configs/paper_alexnet.yaml [section.key=value ...] [--resume CKPT]
+    python -m thermalsynth_torch.train ...          (the same, from an installed package)
+    torchrun --nproc_per_node N train.py ...         (DDP: nccl on GPU, gloo on CPU)
 
-Stream. Epoch ``e`` reads the training indices ``[e * N, (e + 1) * N)``
-(``N = dataset.epoch_size``) in blocks of ``train.batch_size``; with ``W``
-loader workers and ``R`` ranks, batch ``k`` of rank ``r`` is block
-``(k // W) * R * W + r * W + k % W`` (the dataset's sharding). Every rank runs
-the same number of steps per epoch (the smallest rank's count), so DDP never
-waits on a rank that ran out. The dataset's ``start_batch`` restarts that
-sequence at any batch ``k``: that is how ``--resume`` continues mid-epoch exactly.
-
-Files (rank 0 only) in ``train.out_dir``: ``config.yaml`` (the resolved config),
-``last.pt`` (every epoch, and when stopped early), ``best.pt`` (best validation
-accuracy), ``log.jsonl`` (one line per epoch), ``test_metrics.json``, and
-TensorBoard events under ``tb/`` when ``torch.utils.tensorboard`` imports.
+The stream, the files written and resume: :mod:`~thermalsynth_torch.trainer`;
+the checkpoint format: :mod:`~thermalsynth_torch.checkpoint`. The resolved
+config is printed once every input has been checked, and saved as
+``config.yaml`` in ``train.out_dir``.
 
 Exit codes: 0 done, 2 an input that cannot work (a one-line message naming the
 key or file, printed before training starts), 130 / 143 stopped by SIGINT /
@@ -25,962 +18,28 @@ SIGTERM (single process: the step in progress completes and a mid-epoch
 from __future__ import annotations
 
 import argparse
-import contextlib
-import dataclasses
-import datetime
-import json
-import math
 import os
-import shutil
-import signal
 import sys
-import threading
-import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Iterator, Sequence
 
 # The dataset's workers render with pyrender; EGL must be chosen before pyrender is imported.
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-import torch.distributed as dist  # noqa: E402
 import yaml  # noqa: E402
-from torch import Tensor, nn  # noqa: E402
-from torch.utils.data import DataLoader, get_worker_info  # noqa: E402
 
-from .config import Config, ConfigError, config_from_dict, load_config, parse_override  # noqa: E402
-from .dataset import ThermalSynthDataset  # noqa: E402
-from .models import FallDetector, build_model  # noqa: E402
+from .checkpoint import atomic_write_text, config_with_overrides, read_resumable  # noqa: E402
+from .config import Config, ConfigError, load_config  # noqa: E402
+from .distributed import Dist, SetupError, agree, cleanup, one_line, setup_distributed  # noqa: E402
+from .models import canonical_model_name  # noqa: E402
+from .trainer import EXIT_BAD_INPUT, EXIT_INTERRUPTED, Trainer, prepare_run  # noqa: E402
 
-CHECKPOINT_FORMAT = "thermalsynth_torch.train/1"
-EXIT_OK, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 2, 130
-#: Validation sets (per rank) up to this many bytes of uint8 clips are generated
-#: once and kept in memory; larger ones are regenerated for every evaluation.
-VAL_IN_MEMORY_MAX_BYTES = int(os.environ.get("THERMALSYNTH_VAL_IN_MEMORY_MAX_BYTES", 1 << 30))
-REPLAY_MAX_BYTES = 16 << 30
-"""Largest per-rank store of an epoch's clips for ``train.passes`` > 1."""
-#: When set to a folder, every rank writes ``rank<r>.json`` there: the sample
-#: indices (and a checksum of the clips) of each training step and of the
-#: validation set. For tests and debugging of the stream.
-DEBUG_ENV = "THERMALSYNTH_TRAIN_DEBUG"
 #: Config keys that may change on ``--resume`` without breaking the stream.
 RESUME_FREE_KEYS = ("train.epochs", "train.out_dir", "train.device", "train.log_every", "train.test_size",
                     "train.num_workers", "train.amp", "train.channels_last", "eval.")
 #: Config keys whose change makes ``--resume`` meaningless (refused).
 RESUME_FIXED_KEYS = ("seed", "train.batch_size", "dataset.epoch_size", "train.model", "train.num_classes",
                      "clip.n_frames")
-
-
-class SetupError(Exception):
-    """An input that cannot work, found before training; the message is one
-    line naming the config key or the file (exit code 2)."""
-
-
-# --------------------------------------------------------------------------- the stream
-
-
-def batches_per_rank(n_samples: int, block: int, rank: int, world: int, n_workers: int) -> int:
-    """How many batches rank ``rank`` gets from ``n_samples`` indices: the
-    blocks whose number modulo ``R * W`` falls in the rank's ``W`` shards."""
-    n_blocks, period = math.ceil(n_samples / block), world * n_workers
-    full, rest = divmod(n_blocks, period)
-    return full * n_workers + min(max(rest - rank * n_workers, 0), n_workers)
-
-
-def steps_per_epoch(n_samples: int, block: int, world: int, n_workers: int) -> int:
-    """Steps every rank runs per epoch: the smallest rank's batch count (DDP
-    needs the same number of steps on every rank; the rest is dropped)."""
-    return min(batches_per_rank(n_samples, block, r, world, n_workers) for r in range(world))
-
-
-def shards_per_rank(cfg: Config) -> int:
-    """Loader workers of a rank, each a shard of the stream (the loading
-    process itself when ``train.num_workers`` is 0)."""
-    return max(cfg.train.num_workers, 1)
-
-
-class ClipStream(ThermalSynthDataset):
-    """:class:`ThermalSynthDataset` that yields ``(clip, label, index)``, its
-    rank given explicitly (not read from the environment), so that a stream
-    can also be a whole split on one rank. ``block`` is the loader's batch
-    size; ``start_batch`` restarts the rank's batch sequence (mid-epoch resume).
-    """
-
-    def __init__(self, config: Config, split: str, num_samples: int, block: int, rank: int = 0, world: int = 1,
-                 epoch: int = 0, start_batch: int = 0) -> None:
-        super().__init__(config, split=split, num_samples=num_samples, block=block, epoch=epoch,
-                         start_batch=start_batch, rank=rank, world=world)
-
-    def __iter__(self):
-        info = get_worker_info()
-        wid, nw = (info.id, info.num_workers) if info is not None else (0, 1)
-        for i in self.indices(wid, nw):
-            clip, label = self._sample_here(i)
-            yield clip, label, torch.tensor(i, dtype=torch.int64)
-
-    def _sample_here(self, index: int) -> tuple[Tensor, Tensor]:
-        if get_worker_info() is not None:
-            return self.sample(index)
-        # In the training process (num_workers 0): the per-sample ops are too
-        # small to gain from a second thread (35 ms either way on the 2-core
-        # dev machine), and on shared cores OpenMP's spinning made them 5x slower.
-        with torch_threads(1):
-            return self.sample(index)
-
-
-@contextlib.contextmanager
-def torch_threads(n: int) -> Iterator[None]:
-    """Run a block with ``n`` intra-op threads, restoring the count after."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
-
-
-def make_loader(stream: ClipStream, cfg: Config, device: torch.device) -> DataLoader:
-    """A DataLoader over ``stream`` with ``train.num_workers`` workers.
-
-    The loader gets its own generator: otherwise every ``iter(loader)`` draws a
-    worker seed from the global torch RNG and shifts the dropout masks, and a
-    resumed run would no longer match the uninterrupted one.
-    """
-    nw = cfg.train.num_workers
-    return DataLoader(stream, batch_size=stream.block, num_workers=nw, pin_memory=device.type == "cuda",
-                      generator=torch.Generator().manual_seed(cfg.seed),
-                      multiprocessing_context="fork" if nw > 0 else None)
-
-
-# --------------------------------------------------------------------------- optimiser
-
-
-def make_optimizer(model: nn.Module, tc) -> torch.optim.Optimizer:
-    """``train.optimizer``: SGD with momentum (the paper's) or AdamW."""
-    if tc.optimizer == "adamw":
-        return torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
-    return torch.optim.SGD(model.parameters(), lr=tc.lr, momentum=tc.momentum, weight_decay=tc.weight_decay)
-
-
-ONECYCLE_DIV, ONECYCLE_FINAL_DIV = 25.0, 1e4
-"""OneCycleLR's defaults: start at lr / 25, end at lr / 25 / 1e4."""
-
-
-def learning_rate(tc, step: int, total_steps: int) -> float:
-    """Learning rate of optimiser step ``step`` (0-based) of ``total_steps``.
-
-    ``constant``: ``train.lr``. ``onecycle``: cosine from ``lr / 25`` up to
-    ``lr`` over the first ``warmup_fraction`` of the steps, then cosine down to
-    ``lr / 25 / 1e4`` at the last step; the same values as
-    ``torch.optim.lr_scheduler.OneCycleLR(max_lr=lr, total_steps=total_steps,
-    pct_start=warmup_fraction)`` (tests compare them).
-    """
-    if tc.lr_schedule == "constant":
-        return tc.lr
-    start = tc.lr / ONECYCLE_DIV
-    end = start / ONECYCLE_FINAL_DIV
-    up_end = float(tc.warmup_fraction * total_steps) - 1.0
-    down_end = float(total_steps - 1)
-
-    def cos(a: float, b: float, frac: float) -> float:
-        return b + (a - b) / 2.0 * (math.cos(math.pi * min(max(frac, 0.0), 1.0)) + 1.0)
-
-    if step <= up_end:
-        return cos(start, tc.lr, step / up_end if up_end > 0 else 1.0)
-    return cos(tc.lr, end, (step - up_end) / (down_end - up_end) if down_end > up_end else 1.0)
-
-
-# --------------------------------------------------------------------------- a small model
-
-
-def conv_bn_relu(in_ch: int, out_ch: int, stride: int = 1) -> list[nn.Module]:
-    """A 3x3 convolution (no bias: the batch norm has one), batch norm, ReLU."""
-    return [nn.Conv2d(in_ch, out_ch, 3, stride=stride, padding=1, bias=False), nn.BatchNorm2d(out_ch),
-            nn.ReLU(inplace=True)]
-
-
-class _GlobalMaxMean(nn.Module):
-    """``(B, C, H, W)`` -> ``(B, 2C)``: each channel's maximum over the image,
-    then its mean."""
-
-    def forward(self, x: Tensor) -> Tensor:
-        return torch.cat([x.amax(dim=(2, 3)), x.mean(dim=(2, 3))], dim=1)
-
-
-def small_cnn(num_classes: int = 2, in_channels: int = 3, width: int = 8) -> nn.Module:
-    """A small batch-normalised CNN for CPU runs (``train.model:
-    thermalsynth_torch.train:small_cnn``, configs/quick.yaml).
-
-    Seven 3x3 conv-BN-ReLU layers: a stride-2 first layer (no full-resolution
-    activations, which cost more memory traffic than arithmetic on a CPU),
-    then pairs at 1/2, 1/4 and 1/8 of the input and one at 1/16, so that the
-    receptive field (~100 input pixels) takes in the water around a person;
-    the head joins each channel's global maximum (a fall is a small local
-    event that an average over the water region would dilute) with its mean.
-    About 80k parameters at width 8.
-
-    ``benchmarks/detector_variants.py`` (8,000 training clips, six passes of
-    the quick recipe, 1,500 validation clips, seeds 0 and 1): 92.8 / 91.6 %
-    accuracy at 1.15x the training speed of the previous four-layer version
-    with a max-only head (90.1 / 89.8 %); a full-resolution first layer and a
-    pool instead of the stride 2 gives 93.9 / 93.7 % at 0.75x. In
-    configs/quick.yaml (20,000 fresh clips): 96.7 and 96.45 % on the test
-    split (two seeds), against 94.95 % for the previous version.
-    """
-    conv = conv_bn_relu
-    w = width
-    return nn.Sequential(*conv(in_channels, 2 * w, stride=2), *conv(2 * w, 2 * w), nn.MaxPool2d(2),
-                         *conv(2 * w, 4 * w), *conv(4 * w, 4 * w), nn.MaxPool2d(2),
-                         *conv(4 * w, 6 * w), *conv(6 * w, 6 * w), nn.MaxPool2d(2),
-                         *conv(6 * w, 8 * w), _GlobalMaxMean(), nn.Linear(16 * w, num_classes))
-
-
-# --------------------------------------------------------------------------- distributed
-
-
-@dataclasses.dataclass
-class Dist:
-    """Where this process stands: rank, world size, device."""
-
-    rank: int
-    world: int
-    local_rank: int
-    device: torch.device
-
-    @property
-    def main(self) -> bool:
-        return self.rank == 0
-
-    @property
-    def on(self) -> bool:
-        return self.world > 1
-
-    def barrier(self) -> None:
-        if self.on:
-            dist.barrier()
-
-    def sum(self, t: Tensor) -> Tensor:
-        """Sum over ranks (of a copy on this rank's device; ``t`` is left alone)."""
-        if not self.on:
-            return t
-        t = t.to(self.device, copy=True)
-        dist.all_reduce(t)
-        return t.cpu()
-
-    def gather(self, obj: Any) -> list:
-        """``obj`` of every rank, in rank order, on every rank."""
-        if not self.on:
-            return [obj]
-        out: list = [None] * self.world
-        dist.all_gather_object(out, obj)
-        return out
-
-
-def resolve_device(spec: str, local_rank: int) -> torch.device:
-    """``train.device``: auto (CUDA when available), cpu, cuda or cuda:N."""
-    if spec == "auto":
-        spec = "cuda" if torch.cuda.is_available() else "cpu"
-    if spec == "cpu":
-        return torch.device("cpu")
-    if spec == "cuda" or spec.startswith("cuda:"):
-        if not torch.cuda.is_available():
-            raise SetupError(f"train.device: {spec!r} requested but CUDA is not available (use auto or cpu)")
-        if spec == "cuda":
-            return torch.device("cuda", local_rank % torch.cuda.device_count())
-        try:
-            idx = int(spec.split(":", 1)[1])
-        except ValueError:
-            raise SetupError(f"train.device: {spec!r} is not cuda:N") from None
-        if not 0 <= idx < torch.cuda.device_count():
-            raise SetupError(f"train.device: {spec!r} but only {torch.cuda.device_count()} CUDA device(s)")
-        return torch.device("cuda", idx)
-    raise SetupError(f"train.device: {spec!r} is not one of auto, cpu, cuda, cuda:N")
-
-
-def setup_distributed(cfg: Config) -> Dist:
-    """Join the process group when launched by torchrun with WORLD_SIZE > 1
-    (nccl on CUDA, gloo on CPU); otherwise a world of one."""
-    world = int(os.environ.get("WORLD_SIZE", 1))
-    rank, local_rank = int(os.environ.get("RANK", 0)), int(os.environ.get("LOCAL_RANK", 0))
-    device = resolve_device(cfg.train.device, local_rank)
-    if world > 1 and not dist.is_initialized():
-        if device.type == "cuda":
-            torch.cuda.set_device(device)
-        dist.init_process_group("nccl" if device.type == "cuda" else "gloo",
-                                timeout=datetime.timedelta(minutes=30))
-    return Dist(rank, world, local_rank, device)
-
-
-# --------------------------------------------------------------------------- checks before training
-
-
-def check_model(cfg: Config, load_weights: bool = True) -> FallDetector:
-    """Build the model of ``train.model`` (and ``train.weights``) or fail clearly."""
-    tc = cfg.train
-    weights = tc.weights if load_weights else None
-    if weights is not None and not Path(weights).is_file():
-        raise SetupError(f"train.weights: file {weights!r} does not exist")
-    try:
-        return build_model(tc.model, tc.num_classes, cfg.clip.n_frames, weights)
-    except FileNotFoundError as e:
-        raise SetupError(f"train.weights: {e}") from None
-    except ValueError as e:
-        key = "train.weights" if "weights" in str(e) and weights else "train.model"
-        raise SetupError(f"{key}: {one_line(e)}") from None
-    except Exception as e:  # a user factory may fail in any way; name the key
-        raise SetupError(f"train.model: {tc.model!r} failed to build: {type(e).__name__}: {one_line(e)}") from None
-
-
-def check_data(cfg: Config) -> None:
-    """Build the background source and one sample up front, so that an empty
-    background folder or a scene that cannot produce a clip fails now, with
-    its key, and not in a loader worker after minutes of work."""
-    from .backgrounds import make_background_source
-
-    bg = cfg.background
-    try:
-        source = make_background_source(cfg)
-        if len(source) == 0:
-            raise ValueError(f"no background clips in {bg.path!r}")
-        source.clip(0, cfg.clip.n_frames)
-    except (OSError, ValueError, IndexError) as e:
-        raise SetupError(f"background.{'path' if bg.path else 'source'}: {one_line(e)}") from None
-    try:
-        ds = ThermalSynthDataset(cfg, split="val", num_samples=1)
-        with torch_threads(1):
-            clip, _ = ds.sample(0)
-    except ConfigError as e:
-        raise SetupError(one_line(e)) from None
-    except Exception as e:
-        raise SetupError(f"dataset: cannot render a sample: {type(e).__name__}: {one_line(e)}") from None
-    want = (cfg.clip.n_frames, cfg.warp.height, cfg.warp.width)
-    if tuple(clip.shape) != want:  # pragma: no cover - the dataset's contract
-        raise SetupError(f"dataset: sample shape {tuple(clip.shape)} is not {want}")
-
-
-def finite_or_none(v: float) -> float | None:
-    """``v``, or None where it is NaN (JSON has no NaN)."""
-    return None if math.isnan(v) else v
-
-
-def one_line(e: BaseException | str) -> str:
-    """The first line of an error message (worker tracebacks span many)."""
-    text = str(e).strip()
-    return text.splitlines()[0] if text else type(e).__name__
-
-
-# --------------------------------------------------------------------------- evaluation
-
-
-def to_uint8(x: Tensor) -> Tensor:
-    """Clips in [0, 1] to 8-bit levels (how validation clips are stored)."""
-    return (x * 255.0).round_().clamp_(0, 255).to(torch.uint8)
-
-
-class EvalSet:
-    """A fixed synthetic split seen by this rank: the rank's share of
-    ``num_samples`` indices of ``split``. Kept in memory as uint8 when small
-    enough (:data:`VAL_IN_MEMORY_MAX_BYTES`), else regenerated on every pass.
-    Either way the model sees the same 8-bit-quantised clips."""
-
-    def __init__(self, cfg: Config, split: str, num_samples: int, d: Dist, batch_size: int,
-                 keep: bool | None = None) -> None:
-        """``keep``: hold the clips in memory (None: when they fit in
-        :data:`VAL_IN_MEMORY_MAX_BYTES`; False for a set read once)."""
-        self.cfg, self.split, self.num_samples, self.d, self.batch_size = cfg, split, num_samples, d, batch_size
-        per_rank = math.ceil(num_samples / d.world)
-        self.nbytes = per_rank * cfg.clip.n_frames * cfg.warp.height * cfg.warp.width
-        self.in_memory = self.nbytes <= VAL_IN_MEMORY_MAX_BYTES if keep is None else keep
-        self._cache: list[tuple[Tensor, Tensor, Tensor]] | None = None
-
-    def _stream(self) -> Iterator[tuple[Tensor, Tensor, Tensor]]:
-        s = ClipStream(self.cfg, self.split, self.num_samples, self.batch_size, self.d.rank, self.d.world)
-        for x, y, i in make_loader(s, self.cfg, self.d.device):
-            yield to_uint8(x), y, i
-
-    def generate(self, desc: str | None = None) -> None:
-        """Render the in-memory copy now (a no-op for a regenerated set)."""
-        if self.in_memory and self._cache is None:
-            bar = progress(total=self.num_samples, desc=desc or f"{self.split} set", main=self.d.main)
-            self._cache = []
-            for b in self._stream():
-                self._cache.append(b)
-                bar.update(len(b[0]) * self.d.world)
-            bar.close()
-
-    def batches(self) -> Iterator[tuple[Tensor, Tensor, Tensor]]:
-        """``(clips uint8, labels, indices)`` batches of this rank's share."""
-        if self.in_memory:
-            self.generate()
-            yield from self._cache  # type: ignore[misc]
-        else:
-            yield from self._stream()
-
-    def indices(self) -> list[int]:
-        return [int(i) for _, _, b in (self._cache or []) for i in b]
-
-
-@dataclasses.dataclass
-class Metrics:
-    """Loss and confusion matrix (rows: true class, columns: predicted) summed
-    over ranks; accuracy, sensitivity (recall of fall, class 1) and
-    specificity (recall of no fall, class 0) follow from it."""
-
-    loss: float
-    confusion: list[list[int]]
-
-    @property
-    def count(self) -> int:
-        return sum(map(sum, self.confusion))
-
-    @property
-    def accuracy(self) -> float:
-        return sum(self.confusion[k][k] for k in range(len(self.confusion))) / max(self.count, 1)
-
-    def recall(self, k: int) -> float:
-        row = self.confusion[k]
-        return row[k] / sum(row) if sum(row) else float("nan")
-
-    def as_dict(self) -> dict:
-        """JSON-ready figures (a recall of a class absent from the set is null)."""
-        return {"samples": self.count, "loss": self.loss, "accuracy": self.accuracy,
-                "sensitivity": finite_or_none(self.recall(1)), "specificity": finite_or_none(self.recall(0)),
-                "confusion_matrix": self.confusion, "confusion_matrix_layout": "rows true, columns predicted; "
-                "class 0 no fall, 1 fall"}
-
-
-@torch.no_grad()
-def evaluate(model: nn.Module, data: EvalSet, d: Dist, amp: bool, channels_last: bool,
-             desc: str = "val") -> Metrics:
-    """Loss and confusion matrix of ``model`` on ``data``, summed over ranks."""
-    was_training = model.training
-    model.eval()
-    k = model.num_classes if isinstance(model, FallDetector) else 2
-    cm = torch.zeros(k, k, dtype=torch.int64)
-    loss_sum = torch.zeros((), dtype=torch.float64)
-    bar = progress(total=data.num_samples, desc=desc, main=d.main)
-    for xb, yb, _ in data.batches():
-        for x8, y in zip(xb.split(data.batch_size), yb.split(data.batch_size)):
-            x = prepare(x8.to(d.device, non_blocking=True).float().div_(255.0), channels_last)
-            y = y.to(d.device)
-            with autocast(d.device, amp):
-                logits = model(x)
-            loss_sum += nn.functional.cross_entropy(logits.float(), y, reduction="sum").item()
-            cm += torch.bincount(y.cpu() * k + logits.argmax(1).cpu(), minlength=k * k).view(k, k)
-        bar.update(len(xb) * d.world)
-    bar.close()
-    model.train(was_training)
-    cm, loss_sum = d.sum(cm), d.sum(loss_sum)
-    n = int(cm.sum())
-    return Metrics(loss=float(loss_sum) / max(n, 1), confusion=cm.tolist())
-
-
-# --------------------------------------------------------------------------- checkpoints
-
-
-def atomic_save(obj: Any, path: Path) -> None:
-    """``torch.save`` to a temporary file, then ``os.replace``: a crash never
-    leaves a half-written checkpoint under the final name."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
-def atomic_write_text(text: str, path: Path) -> None:
-    """Write a text file atomically (tmp + ``os.replace``)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def load_checkpoint(path: str | Path) -> dict:
-    """A checkpoint written by this trainer (``weights_only`` loading: plain data)."""
-    p = Path(path)
-    if not p.is_file():
-        raise SetupError(f"--resume: checkpoint {str(p)!r} does not exist")
-    try:
-        ck = torch.load(p, map_location="cpu", weights_only=True)
-    except Exception as e:
-        raise SetupError(f"--resume: {str(p)!r} is not a readable checkpoint ({type(e).__name__}: {one_line(e)})") \
-            from None
-    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
-        raise SetupError(f"--resume: {str(p)!r} is not a {CHECKPOINT_FORMAT} checkpoint")
-    if ck.get("kind") != "last":
-        raise SetupError(f"--resume: {str(p)!r} is a {ck.get('kind')!r} checkpoint (no optimiser state); "
-                         "resume from last.pt")
-    return ck
-
-
-def rng_state(device: torch.device) -> dict:
-    """This process's torch RNG states (CPU, and the current CUDA device)."""
-    st = {"torch": torch.get_rng_state()}
-    if device.type == "cuda":
-        st["cuda"] = torch.cuda.get_rng_state(device)
-    return st
-
-
-def set_rng_state(st: dict, device: torch.device) -> None:
-    torch.set_rng_state(st["torch"])
-    if device.type == "cuda" and "cuda" in st:
-        torch.cuda.set_rng_state(st["cuda"], device)
-
-
-# --------------------------------------------------------------------------- helpers
-
-
-AMP_DTYPES = {"cuda": torch.float16, "cpu": torch.bfloat16}
-"""``train.amp``'s autocast type per device: float16 with loss scaling on CUDA;
-bfloat16 on CPU (same exponent range as float32, so no scaling; 1.5x the
-small CNN's training steps per second on the 2-core development machine)."""
-
-
-def autocast(device: torch.device, amp: bool):
-    """Autocast to :data:`AMP_DTYPES` when ``train.amp``; a no-op otherwise."""
-    if amp and device.type in AMP_DTYPES:
-        return torch.autocast(device.type, dtype=AMP_DTYPES[device.type])
-    return contextlib.nullcontext()
-
-
-def prepare(x: Tensor, channels_last: bool) -> Tensor:
-    return x.contiguous(memory_format=torch.channels_last) if channels_last else x
-
-
-def progress(total: int, desc: str, main: bool, initial: int = 0):
-    """A tqdm bar in samples (its rate is samples/s) on rank 0; silent elsewhere."""
-    from tqdm import tqdm
-
-    return tqdm(total=total, initial=initial, desc=desc, unit="sample", unit_scale=False, dynamic_ncols=True,
-                disable=not main, leave=False, file=sys.stderr, mininterval=1.0)
-
-
-def flat_keys(d: dict, prefix: str = "") -> dict:
-    """``{"a": {"b": 1}}`` -> ``{"a.b": 1}``."""
-    out = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(flat_keys(v, key + "."))
-        else:
-            out[key] = v
-    return out
-
-
-class RunLog:
-    """``log.jsonl`` lines, TensorBoard scalars (when it imports) and console
-    lines; everything is a no-op off rank 0."""
-
-    def __init__(self, out_dir: Path, main: bool) -> None:
-        self.main, self.path, self.tb = main, out_dir / "log.jsonl", None
-        if not main:
-            return
-        out_dir.mkdir(parents=True, exist_ok=True)
-        try:
-            from torch.utils.tensorboard import SummaryWriter
-
-            self.tb = SummaryWriter(str(out_dir / "tb"))
-        except Exception:  # tensorboard is optional
-            self.tb = None
-
-    def epoch(self, rec: dict) -> None:
-        if not self.main:
-            return
-        with self.path.open("a") as f:
-            f.write(json.dumps(rec) + "\n")
-        if self.tb is not None:
-            for k, v in rec.items():
-                if isinstance(v, (int, float)) and k != "epoch":
-                    self.tb.add_scalar(k, v, rec["epoch"])
-            self.tb.flush()
-        self.say(f"epoch {rec['epoch']}: train loss {rec['train_loss']:.4f} acc {rec['train_acc']:.4f} | "
-                 f"val loss {rec['val_loss']:.4f} acc {rec['val_acc']:.4f} | {rec['samples_per_s']:.1f} samples/s, "
-                 f"{rec['seconds']:.0f} s (waiting for data {rec['data_wait_s']:.0f} s; training step alone "
-                 f"{rec['step_samples_per_s']:.0f} samples/s)")
-
-    def say(self, text: str) -> None:
-        if self.main:
-            print(text, flush=True)
-
-    def close(self) -> None:
-        if self.tb is not None:
-            self.tb.close()
-
-
-# --------------------------------------------------------------------------- the trainer
-
-
-@dataclasses.dataclass
-class Position:
-    """Where the training stream stands: ``step`` batches of ``epoch`` are done."""
-
-    epoch: int = 0
-    step: int = 0
-    global_step: int = 0
-    # Running sums of the epoch in progress (so that a resumed epoch logs the whole epoch).
-    loss_sum: float = 0.0
-    correct: int = 0
-    seen: int = 0
-    seconds: float = 0.0
-    data_wait_s: float = 0.0
-
-
-class Trainer:
-    """One training run (or its continuation) on this rank."""
-
-    def __init__(self, cfg: Config, d: Dist, model: FallDetector, resume: dict | None = None,
-                 stop_after_steps: int | None = None, resume_path: str | None = None) -> None:
-        tc = cfg.train
-        self.cfg, self.d, self.tc = cfg, d, tc
-        self.out = Path(tc.out_dir)
-        self.amp = tc.amp and d.device.type in AMP_DTYPES
-        self.model = model.to(d.device)
-        if tc.channels_last:
-            self.model = self.model.to(memory_format=torch.channels_last)
-        self.opt = make_optimizer(self.model, tc)
-        self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp and d.device.type == "cuda")
-        # One epoch: ``passes`` passes over the stream's batches, the first streamed, the rest replayed.
-        self.pass_steps = steps_per_epoch(cfg.dataset.epoch_size, tc.batch_size, d.world, shards_per_rank(cfg))
-        self.steps = self.pass_steps * tc.passes
-        self.total_steps = self.steps * tc.epochs
-        self.pos = Position()
-        self.best_val_acc, self.best_epoch = -1.0, -1
-        self.stop_after_steps = stop_after_steps
-        self.run_steps = 0  # steps done by this process (for --stop-after-steps)
-        self.signal = 0  # a stop signal received during the epoch (single process)
-        self._sums = torch.zeros(3, dtype=torch.float64, device=d.device)  # loss sum, correct, samples
-        self.log = RunLog(self.out, d.main)
-        self.debug: dict | None = {"rank": d.rank, "world": d.world, "train": []} \
-            if os.environ.get(DEBUG_ENV) else None
-        if resume is not None:
-            self._restore(resume)
-            if d.main and resume_path is not None:
-                self._carry_best(Path(resume_path).parent)
-        self.net: nn.Module = self.model
-        if d.on:
-            self.net = nn.parallel.DistributedDataParallel(
-                self.model, device_ids=[d.device.index] if d.device.type == "cuda" else None)
-        self.val = EvalSet(cfg, "val", tc.val_size, d, cfg.eval.batch_size)
-
-    # ------------------------------------------------------------------ state
-
-    def _restore(self, ck: dict) -> None:
-        tc, d = self.tc, self.d
-        # One rank reads its batches in the same order for any worker count; under DDP the order
-        # depends on it, so a mid-epoch resume needs the same world and worker count.
-        if ck["step"] > 0 and (ck["world_size"] != d.world
-                               or (d.world > 1 and max(ck["num_workers"], 1) != shards_per_rank(self.cfg))):
-            raise SetupError(
-                f"--resume: the checkpoint was taken mid-epoch with world size {ck['world_size']} and "
-                f"train.num_workers={ck['num_workers']}; resume with the same (this run: {d.world}, "
-                f"{tc.num_workers}), or from an epoch-end last.pt")
-        self.model.backbone.load_state_dict(ck["model"])
-        self.opt.load_state_dict(ck["optimizer"])
-        if ck.get("scaler"):
-            self.scaler.load_state_dict(ck["scaler"])
-        self.pos = Position(**ck["position"])
-        self.best_val_acc, self.best_epoch = ck["best_val_acc"], ck["best_epoch"]
-        states = ck["rng"]
-        set_rng_state(states[d.rank] if len(states) == d.world else states[0], d.device)
-
-    def _carry_best(self, old_dir: Path) -> None:
-        """A resumed run writing to a new ``train.out_dir`` starts from the old
-        run's best.pt: the best model so far may be from before the resume."""
-        src, dst = old_dir / "best.pt", self.out / "best.pt"
-        if src.is_file() and not dst.exists() and src.resolve() != dst.resolve():
-            self.out.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(src, dst.with_name(".best.pt.tmp"))
-            os.replace(dst.with_name(".best.pt.tmp"), dst)
-
-    def checkpoint(self, kind: str, **extra: Any) -> dict:
-        """The checkpoint dict (``kind`` "last": resumable, "best": model only).
-
-        ``model`` holds the backbone's state dict, so that
-        ``build_model(name, weights=best.pt)`` loads it (the normalisation of
-        :class:`FallDetector` has no parameters).
-        """
-        ck = {
-            "format": CHECKPOINT_FORMAT, "kind": kind,
-            "model_name": self.tc.model, "num_classes": self.tc.num_classes, "in_channels": self.cfg.clip.n_frames,
-            "model": self.model.backbone.state_dict(),
-            "epoch": self.pos.epoch, "step": self.pos.step, "global_step": self.pos.global_step,
-            "steps_per_epoch": self.steps, "sample_position": self.sample_position(),
-            "best_val_acc": self.best_val_acc, "best_epoch": self.best_epoch,
-            "config": self.cfg.to_dict(), "world_size": self.d.world, "num_workers": self.tc.num_workers,
-            "torch_version": str(torch.__version__),
-        }
-        if kind == "last":
-            ck.update({"optimizer": self.opt.state_dict(),
-                       "scaler": self.scaler.state_dict() if self.scaler.is_enabled() else None,
-                       "position": dataclasses.asdict(self.pos)})
-        ck.update(extra)
-        return ck
-
-    def sample_position(self) -> int:
-        """Index of the next training sample of the stream, counted over all
-        ranks (epoch start + samples of the epoch consumed so far)."""
-        streamed = min(self.pos.step, self.pass_steps)  # replay passes read no new samples
-        return self.pos.epoch * self.cfg.dataset.epoch_size + streamed * self.tc.batch_size * self.d.world
-
-    def save_last(self) -> None:
-        """``last.pt`` with every rank's RNG state (a collective: all ranks call it)."""
-        states = self.d.gather(rng_state(self.d.device))
-        if self.d.main:
-            atomic_save(self.checkpoint("last", rng=states), self.out / "last.pt")
-        self.d.barrier()
-
-    # ------------------------------------------------------------------ loop
-
-    def run(self) -> int:
-        """Train to ``train.epochs``, then test the best model. Returns the exit code."""
-        d, tc = self.d, self.tc
-        self.log.say(f"training {tc.model} on {d.device} x{d.world}: epochs {self.pos.epoch}..{tc.epochs - 1}, "
-                     f"{self.steps} steps of {tc.batch_size} per rank each; validation {tc.val_size} samples "
-                     f"({'in memory' if self.val.in_memory else 'regenerated each time'}, "
-                     f"{self.val.nbytes / 2**20:.0f} MiB per rank)")
-        if tc.amp and not self.amp:
-            self.log.say(f"train.amp: ignored on {d.device} (autocast is for CUDA and CPU)")
-        if self.pos.epoch < tc.epochs:
-            self.val.generate("val set (once)")
-            if self.debug is not None:
-                self.debug["val"] = self.val.indices()
-        while self.pos.epoch < tc.epochs:
-            with self.stop_signals():
-                finished = self.train_epoch()
-            if finished:
-                self.end_epoch()
-            elif not (self.stopping() or self.signal):  # pragma: no cover - the stream's contract
-                raise RuntimeError(f"the training stream of epoch {self.pos.epoch} ended after {self.pos.step} "
-                                   f"of {self.steps} steps")
-            if self.stopping() or self.signal:
-                if not finished:
-                    self.save_last()
-                why = f"signal {signal.Signals(self.signal).name}" if self.signal else "--stop-after-steps"
-                self.log.say(f"stopped ({why}) after {self.run_steps} steps, at epoch {self.pos.epoch} step "
-                             f"{self.pos.step}; continue with --resume {self.out / 'last.pt'}")
-                self.write_debug()
-                self.log.close()
-                return 128 + self.signal if self.signal else EXIT_OK
-        self.write_debug()
-        self.test()
-        self.log.close()
-        return EXIT_OK
-
-    @contextlib.contextmanager
-    def stop_signals(self) -> Iterator[None]:
-        """Single process: SIGINT/SIGTERM end the epoch after the current step,
-        and :meth:`run` writes a mid-epoch last.pt (a second Ctrl-C aborts).
-        Under DDP the default handlers stay: ranks would see the signal at
-        different steps and could not agree on one checkpoint."""
-        if self.d.on or threading.current_thread() is not threading.main_thread():
-            yield
-            return
-
-        def handler(signum: int, frame: Any) -> None:
-            if self.signal:
-                raise KeyboardInterrupt
-            self.signal = signum
-
-        before = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
-        try:
-            yield
-        finally:
-            for s, h in before.items():
-                signal.signal(s, h)
-
-    def stopping(self) -> bool:
-        """``--stop-after-steps`` reached (all ranks agree: they step together)."""
-        return self.stop_after_steps is not None and self.run_steps >= self.stop_after_steps
-
-    def train_epoch(self) -> bool:
-        """The rest of the current epoch; False when stopped early by
-        ``--stop-after-steps`` or a signal (the caller writes the mid-epoch
-        checkpoint).
-
-        With ``train.passes`` > 1 the first pass keeps its batches (uint8) and
-        the later passes replay them in a fresh order; a resumed epoch streams
-        the first pass again, training only from where it stopped, so the
-        store and the order are what the uninterrupted run had.
-        """
-        d, tc, pos = self.d, self.tc, self.pos
-        replay = tc.passes > 1
-        start = 0 if replay else pos.step
-        stream = ClipStream(self.cfg, "train", self.cfg.dataset.epoch_size, tc.batch_size, d.rank, d.world,
-                            epoch=pos.epoch, start_batch=start)
-        self.net.train()
-        per_step = tc.batch_size * d.world
-        bar = progress(total=self.steps * per_step, desc=f"epoch {pos.epoch}", main=d.main,
-                       initial=pos.step * per_step)
-        store: list[tuple[Tensor, Tensor, Tensor]] = []
-        try:
-            self._t_prev = time.perf_counter()
-            for b, (x, y, idx) in enumerate(self._batches(make_loader(stream, self.cfg, d.device)), start):
-                if b >= self.pass_steps:
-                    break  # this rank has a batch more than the smallest rank
-                if replay:
-                    store.append((to_uint8(x), y, idx))
-                if b < pos.step:
-                    continue  # rebuilding the store of a resumed epoch: trained on already
-                if not self._train_batch(x, y, idx, bar) or self.signal:
-                    return False
-            if replay and len(store) < min(self.pass_steps, self.steps):
-                return False  # the stream ended early (a stop signal)
-            if replay:
-                xs, ys, ids = (torch.cat(parts) for parts in zip(*store))
-                store.clear()
-            for p in range(1, tc.passes):
-                order = self._replay_order(len(ys), p)
-                for j, chunk in enumerate(order.tensor_split(self.pass_steps)):
-                    if p * self.pass_steps + j < pos.step:
-                        continue
-                    self._t_prev = time.perf_counter()
-                    if not self._train_batch(xs[chunk].float().div_(255.0), ys[chunk], ids[chunk], bar) \
-                            or self.signal:
-                        return False
-        finally:
-            bar.close()
-            self.flush()
-        return pos.step >= self.steps
-
-    def _replay_order(self, n: int, p: int) -> Tensor:
-        """Permutation of the ``n`` stored samples for replay pass ``p`` (a
-        function of seed, epoch, pass and rank only)."""
-        seed = np.random.SeedSequence([self.cfg.seed, self.pos.epoch, p, self.d.rank]).generate_state(2)
-        g = torch.Generator().manual_seed(int(seed[0]) << 32 | int(seed[1]))
-        return torch.randperm(n, generator=g)
-
-    def _train_batch(self, x: Tensor, y: Tensor, idx: Tensor, bar) -> bool:
-        """One step on this batch and its bookkeeping; False when a stop was asked for."""
-        pos, tc, d = self.pos, self.tc, self.d
-        t_data = time.perf_counter()
-        pos.data_wait_s += t_data - self._t_prev
-        self.step(x, y)
-        if self.debug is not None:
-            loss_sum, _, n = self.flush()
-            self.debug["train"].append({"epoch": pos.epoch, "step": pos.step, "indices": idx.tolist(),
-                                        "clip_sum": float(x.double().sum()), "loss": loss_sum / n})
-        pos.step += 1
-        pos.global_step += 1
-        self.run_steps += 1
-        t_now = time.perf_counter()
-        pos.seconds += t_now - self._t_prev
-        self._t_prev = t_now
-        bar.update(len(y) * d.world)
-        if pos.step % tc.log_every == 0 or pos.step == self.steps:
-            loss_sum, correct, n = self.flush()
-            if n:  # means over the steps since the last update
-                bar.set_postfix(loss=f"{loss_sum / n:.4f}", acc=f"{correct / n:.3f}")
-        return not (self.stopping() and pos.step < self.steps)
-
-    def _batches(self, loader: DataLoader) -> Iterator[tuple[Tensor, Tensor, Tensor]]:
-        """The loader's batches, ending early once a stop signal arrived (the
-        step in progress completes first, so the checkpoint is consistent)."""
-        it = iter(loader)
-        while not self.signal:
-            try:
-                batch = next(it)
-            except StopIteration:
-                return
-            except Exception:
-                if self.signal:  # Ctrl-C reached the workers too: the loader reports them dead
-                    return
-                raise
-            yield batch
-
-    def step(self, x: Tensor, y: Tensor) -> None:
-        """One SGD step; its loss and correct count go to the running sums."""
-        d = self.d
-        # The rate is a pure function of the step: a resumed run needs no scheduler state.
-        for group in self.opt.param_groups:
-            group["lr"] = learning_rate(self.tc, self.pos.global_step, self.total_steps)
-        x = prepare(x.to(d.device, non_blocking=True), self.tc.channels_last)
-        y = y.to(d.device, non_blocking=True)
-        with autocast(d.device, self.amp):
-            logits = self.net(x)
-            loss = nn.functional.cross_entropy(logits.float(), y)
-        self.opt.zero_grad(set_to_none=True)
-        self.scaler.scale(loss).backward()
-        self.scaler.step(self.opt)
-        self.scaler.update()
-        # Summed on the device: reading them back every step would make CUDA wait.
-        self._sums += torch.stack([loss.detach() * len(y), (logits.detach().argmax(1) == y).sum().float(),
-                                   torch.tensor(float(len(y)), device=d.device)])
-
-    def flush(self) -> tuple[float, int, int]:
-        """Move the device-side running sums into :attr:`pos`; returns them
-        (loss sum, correct, samples since the last flush)."""
-        loss_sum, correct, n = self._sums.tolist()
-        self._sums.zero_()
-        self.pos.loss_sum += loss_sum
-        self.pos.correct += int(correct)
-        self.pos.seen += int(n)
-        return loss_sum, int(correct), int(n)
-
-    def end_epoch(self) -> None:
-        """Validate, keep the best model, write last.pt and the epoch's log line."""
-        d, pos = self.d, self.pos
-        t0 = time.perf_counter()
-        m = evaluate(self.model, self.val, d, self.amp, self.tc.channels_last, desc=f"val {pos.epoch}")
-        val_s = time.perf_counter() - t0
-        # Train figures summed over ranks.
-        sums = d.sum(torch.tensor([pos.loss_sum, pos.correct, pos.seen], dtype=torch.float64))
-        rec = {"epoch": pos.epoch, "global_step": pos.global_step,
-               "train_loss": float(sums[0] / max(sums[2], 1)), "train_acc": float(sums[1] / max(sums[2], 1)),
-               "train_samples": int(sums[2]), "val_loss": m.loss, "val_acc": m.accuracy,
-               "val_sensitivity": finite_or_none(m.recall(1)), "val_specificity": finite_or_none(m.recall(0)),
-               # samples/s of the whole stream, and of the training step alone (without the data wait):
-               # the first below the second means the generator is the bottleneck.
-               "samples_per_s": float(sums[2]) / max(pos.seconds, 1e-9),
-               "step_samples_per_s": float(sums[2]) / max(pos.seconds - pos.data_wait_s, 1e-9),
-               "seconds": pos.seconds, "data_wait_s": pos.data_wait_s, "val_seconds": val_s,
-               "lr": self.opt.param_groups[0]["lr"]}
-        finished = pos.epoch
-        improved = m.accuracy > self.best_val_acc
-        if improved:
-            self.best_val_acc, self.best_epoch = m.accuracy, finished
-        self.pos = Position(epoch=finished + 1, step=0, global_step=pos.global_step)
-        rec["best_val_acc"] = self.best_val_acc
-        if improved and d.main:
-            atomic_save(self.checkpoint("best", epoch=finished, val=m.as_dict()), self.out / "best.pt")
-        self.save_last()
-        self.log.epoch(rec)
-
-    def test(self) -> None:
-        """Evaluate the best model on ``train.test_size`` samples of split "test"."""
-        tc, d = self.tc, self.d
-        best = self.out / "best.pt"
-        if tc.test_size == 0:
-            return
-        d.barrier()
-        if not best.is_file():
-            self.log.say(f"no {best} (no epoch was validated): test skipped")
-            return
-        ck = torch.load(best, map_location="cpu", weights_only=True)
-        self.model.backbone.load_state_dict(ck["model"])
-        data = EvalSet(self.cfg, "test", tc.test_size, d, self.cfg.eval.batch_size, keep=False)
-        m = evaluate(self.model, data, d, self.amp, tc.channels_last, desc="test")
-        out = {"split": "test", "checkpoint": str(best), "best_epoch": ck["epoch"],
-               "best_val_acc": ck["best_val_acc"], **m.as_dict()}
-        if d.main:
-            atomic_write_text(json.dumps(out, indent=2) + "\n", self.out / "test_metrics.json")
-            self.log.say(f"test ({m.count} samples, best model of epoch {ck['epoch']}): accuracy {m.accuracy:.4f}, "
-                         f"sensitivity {m.recall(1):.4f}, specificity {m.recall(0):.4f}, "
-                         f"confusion {m.confusion}")
-
-    def write_debug(self) -> None:
-        """Per-rank stream record for tests (only when :data:`DEBUG_ENV` is set)."""
-        if self.debug is None:
-            return
-        folder = Path(os.environ[DEBUG_ENV])
-        folder.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(json.dumps(self.debug), folder / f"rank{self.d.rank}.json")
-
-
-# --------------------------------------------------------------------------- command line
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
@@ -1006,17 +65,24 @@ def resolve_config(args: argparse.Namespace) -> tuple[Config, dict | None]:
     With ``--resume`` the checkpoint's config is the base (``--config`` replaces
     it); overrides apply on top. Changing a key that defines the stream or the
     model (:data:`RESUME_FIXED_KEYS`) is refused; other changes are reported.
+    A factory's move (:data:`~thermalsynth_torch.models.MOVED_FACTORIES`) is
+    no change of ``train.model``.
     """
-    ck = load_checkpoint(args.resume) if args.resume else None
+    ck = None
+    if args.resume:
+        try:
+            ck = read_resumable(args.resume)
+        except SetupError as e:
+            raise SetupError(f"--resume: {e}") from None
     if ck is not None and args.config is None:
-        data = ck["config"]
-        for ov in args.overrides:
-            data = merge(data, parse_override(ov))
-        cfg = config_from_dict(data)
+        cfg = config_with_overrides(ck["config"], args.overrides)
     else:
         cfg = load_config(args.config, args.overrides)
     if ck is not None:
         old, new = flat_keys(ck["config"]), flat_keys(cfg.to_dict())
+        for flat in (old, new):
+            if "train.model" in flat:
+                flat["train.model"] = canonical_model_name(flat["train.model"])
         for key in sorted(k for k in new if old.get(k) != new[k]):
             if key.startswith(RESUME_FIXED_KEYS):
                 raise SetupError(f"{key}: {old.get(key)!r} in the checkpoint, {new[key]!r} now; resume needs the "
@@ -1027,11 +93,15 @@ def resolve_config(args: argparse.Namespace) -> tuple[Config, dict | None]:
     return cfg, ck
 
 
-def merge(base: dict, update: dict) -> dict:
-    """Nested dict ``base`` updated by ``update`` (what an override does)."""
-    out = dict(base)
-    for k, v in update.items():
-        out[k] = merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+def flat_keys(d: dict, prefix: str = "") -> dict:
+    """``{"a": {"b": 1}}`` -> ``{"a.b": 1}``."""
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flat_keys(v, key + "."))
+        else:
+            out[key] = v
     return out
 
 
@@ -1049,23 +119,23 @@ def config_yaml(cfg: Config) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Command line entry point; returns the exit code."""
+    """Command line entry point (also ``thermalsynth-train``); returns the exit code."""
     args = parse_args(argv)
     d: Dist | None = None
     try:
         cfg, ck = resolve_config(args)
-        if int(os.environ.get("RANK", 0)) == 0:
-            print(config_yaml(cfg), end="", flush=True)
-        d = setup_distributed(cfg)
+        d = setup_distributed(cfg.train.device)
         model = agree(d, lambda: prepare_run(cfg, d, load_weights=ck is None))
         trainer = Trainer(cfg, d, model, resume=ck, stop_after_steps=args.stop_after_steps,
                           resume_path=args.resume)
-        if d.main:
-            atomic_write_text(config_yaml(cfg), Path(cfg.train.out_dir) / "config.yaml")
     except (SetupError, ConfigError) as e:
         print(f"train.py: error: {one_line(e)}", file=sys.stderr)
         cleanup(d)
         return EXIT_BAD_INPUT
+    # Everything that can be checked before training is: now show what runs.
+    if d.main:
+        print(config_yaml(cfg), end="", flush=True)
+        atomic_write_text(config_yaml(cfg), Path(cfg.train.out_dir) / "config.yaml")
     try:
         return trainer.run()
     except KeyboardInterrupt:
@@ -1074,42 +144,5 @@ def main(argv: Sequence[str] | None = None) -> int:
         cleanup(d)
 
 
-def prepare_run(cfg: Config, d: Dist, load_weights: bool = True) -> FallDetector:
-    """Seed, build the model and (rank 0) check the data source.
-    ``load_weights`` False: a resumed run takes its weights from the checkpoint."""
-    if cfg.train.passes > 1:
-        per_rank = math.ceil(cfg.dataset.epoch_size / d.world) * cfg.clip.n_frames * cfg.warp.height * cfg.warp.width
-        if per_rank > REPLAY_MAX_BYTES:
-            raise SetupError(f"train.passes={cfg.train.passes}: an epoch of dataset.epoch_size="
-                             f"{cfg.dataset.epoch_size} clips needs {per_rank / 2**30:.1f} GiB per process to "
-                             f"replay (at most {REPLAY_MAX_BYTES / 2**30:.0f}); lower dataset.epoch_size")
-    torch.manual_seed(cfg.seed)  # identical initial weights on every rank (DDP also broadcasts rank 0's)
-    model = check_model(cfg, load_weights)
-    torch.manual_seed(cfg.seed * 1000 + d.rank + 1)  # but dropout masks differ per rank
-    if d.main:
-        check_data(cfg)  # one sample is enough: every rank reads the same config and files
-    return model
-
-
-def agree(d: Dist, fn):
-    """Run ``fn`` on every rank; when it fails on any rank with a
-    :class:`SetupError`, raise that error on every rank (instead of leaving
-    the others waiting at the next collective)."""
-    result, error, crash = None, None, None
-    try:
-        result = fn()
-    except SetupError as e:
-        error = str(e)
-    except Exception as e:  # a bug, not an input: this rank re-raises it, the others stop too
-        error, crash = f"rank {d.rank} failed while preparing: {type(e).__name__}: {one_line(e)}", e
-    errors = [e for e in d.gather(error) if e is not None]
-    if crash is not None:
-        raise crash
-    if errors:
-        raise SetupError(errors[0])
-    return result
-
-
-def cleanup(d: Dist | None) -> None:
-    if d is not None and d.on and dist.is_initialized():
-        dist.destroy_process_group()
+if __name__ == "__main__":
+    sys.exit(main())
