@@ -112,8 +112,9 @@ def main() -> None:
     for lod in people.LOD_LEVELS:
         meshes[lod] = [body.posed_meshes(ph, poses, lod=lod) for ph in phenotypes]
         fresh = iter(np.random.default_rng(7).uniform(0.05, 0.95, (args.repeats + 1, 6)))
-        new_ms = median_ms(lambda: body.posed_meshes(people.Phenotype(*next(fresh)), poses, lod=lod), args.repeats)
-        cached_ms = median_ms(lambda: body.posed_meshes(phenotypes[0], poses, lod=lod), args.repeats)
+        new_ms = median_ms(lambda fresh=fresh, lod=lod: body.posed_meshes(people.Phenotype(*next(fresh)), poses,
+                                                                          lod=lod), args.repeats)
+        cached_ms = median_ms(lambda lod=lod: body.posed_meshes(phenotypes[0], poses, lod=lod), args.repeats)
         m = meshes[lod][0][0]
         rows.append({"lod": lod, "vertices": int(m.vertices.shape[0]), "faces": int(m.faces.shape[0]),
                      "load_s": round(load_s[lod], 3), "posed3_new_ms": round(new_ms, 2),

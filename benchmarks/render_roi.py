@@ -9,6 +9,16 @@ stand-in (a UV ellipsoid 1.75 m tall) on the quay, its vertices moved every
 call (a new pose per frame, same topology), and occluders (quay plane, pole,
 three boxes). Times are medians over ``--repeats`` calls, in milliseconds, on
 whatever GL the EGL platform gives (the renderer string is recorded).
+
+ROI formulations (``ROI_MODES``): the renderer's own, ``scissor`` (the
+full-frame framebuffer, viewport and projection, with a scissor rectangle), is
+exact: an ROI render equals the same window of a full render bit for bit. An
+ROI-sized framebuffer is not, whether the principal point is shifted by
+``(-x0, -y0)`` (``shift``) or the full-frame viewport is offset (``offset``):
+window coordinates round differently, so depth differs at about half the
+pixels (a few depth-buffer steps, up to ~2 cm at 40-70 m) and, where faces
+interpenetrate (depth ties), ~2 % of the pixels show another face; the mask
+agreed in every trial. Those two exist here only, for that measurement.
 """
 from __future__ import annotations
 
@@ -30,10 +40,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from thermalsynth_torch import render as R  # noqa: E402
-from thermalsynth_torch.camera import calibrate  # noqa: E402
+from thermalsynth_torch.camera import calibrate, projected_box  # noqa: E402
 from thermalsynth_torch.roi import Box  # noqa: E402
 
 LAYERS = ("albedo", "part", "mask", "depth")
+ROI_MODES = ("scissor", "shift", "offset")
+ZNEAR, ZFAR = 0.05, 5000.0  # the renderer's default clip planes, metres
 
 
 def timed(fn, repeats: int) -> dict:
@@ -92,6 +104,25 @@ class Poser:
         return R.RenderMesh(v, m.faces, m.face_albedo, m.face_label, m.name)
 
 
+def render_roi(rend: R.WorkerRenderer, cam, meshes, occ, box: Box, mode: str) -> R.RenderLayers:
+    """``rend.render_layers(cam, meshes, occ, roi=box)`` with the window
+    rasterised the ``mode`` way (one of ``ROI_MODES``, see the module doc)."""
+    if mode == "scissor":
+        return rend.render_layers(cam, meshes, occ, roi=box)
+    H, W = cam.height, cam.width
+    n_person = sum(m.num_faces for m in meshes)
+    ctx = rend._context(W, H)
+    ctx.upload(R._unmerged_positions(meshes + occ), R._id_colours(n_person, sum(m.num_faces for m in occ)))
+    fb = (box.width, box.height)  # an ROI-sized framebuffer
+    if mode == "shift":
+        rgba, wd = ctx.rasterise(cam, ZNEAR, ZFAR, fb, (0, 0, *fb), (0, 0, *fb), principal_shift=(-box.x0, -box.y0))
+    elif mode == "offset":
+        rgba, wd = ctx.rasterise(cam, ZNEAR, ZFAR, fb, (-box.x0, -(H - box.y1), W, H), (0, 0, *fb))
+    else:
+        raise ValueError(f"mode must be one of {ROI_MODES}, got {mode!r}")
+    return R._layers_from_ids(R._decode_ids(rgba), wd, meshes, n_person, box, ZNEAR, ZFAR)
+
+
 def bench_frame_vs_roi(cam, body, occ, repeats) -> dict:
     rend = R.get_worker_renderer()
     pose = Poser(body, np.random.default_rng(1))
@@ -99,7 +130,7 @@ def bench_frame_vs_roi(cam, body, occ, repeats) -> dict:
     boxes = {"full 384x288": None, "roi 32x64": centred_box(cam, body, 32, 64),
              "roi 64x128": centred_box(cam, body, 64, 128)}
     for name, box in boxes.items():
-        out[name] = timed(lambda: rend.render_layers(cam, [pose()], occ, roi=box), repeats)
+        out[name] = timed(lambda box=box: rend.render_layers(cam, [pose()], occ, roi=box), repeats)
         out[name]["box"] = None if box is None else [box.y0, box.y1, box.x0, box.x1]
     return out
 
@@ -113,20 +144,21 @@ def bench_split(cam, body, occ, repeats, box: Box | None) -> dict:
     stages = {k: [] for k in ("RenderMesh (validate)", "unmerge (np.take)", "upload (glBufferSubData)",
                               "GL draw + readback", "decode layers")}
     n_person = body.num_faces
+    colours = R._id_colours(n_person, sum(m.num_faces for m in occ))
     for i in range(repeats + 1):
         t = [time.perf_counter()]
         m = pose()
         t.append(time.perf_counter())
         pos = R._unmerged_positions([m] + occ)
         t.append(time.perf_counter())
-        ctx.upload(pos, n_person)
+        ctx.upload(pos, colours)
         t.append(time.perf_counter())
-        rgba, wd = ctx.draw(cam, window, 0.05, 5000.0, "scissor")
+        rgba, wd = ctx.draw(cam, window, ZNEAR, ZFAR)
         t.append(time.perf_counter())
-        R._layers_from_ids(R._decode_ids(rgba), wd, [m], n_person, window, 0.05, 5000.0)
+        R._layers_from_ids(R._decode_ids(rgba), wd, [m], n_person, window, ZNEAR, ZFAR)
         t.append(time.perf_counter())
         if i:  # the first call is a warm-up
-            for k, a, b in zip(stages, t[:-1], t[1:]):
+            for k, a, b in zip(stages, t[:-1], t[1:], strict=True):
                 stages[k].append((b - a) * 1e3)
     return {k: statistics.median(v) for k, v in stages.items()}
 
@@ -166,12 +198,12 @@ def bench_viewport_strategies(cam, body, occ, repeats) -> dict:
     def alternating(mode):
         def call():
             flip["i"] += 1
-            return rend.render_layers(cam, [pose()], occ, roi=a if flip["i"] % 2 else b, roi_mode=mode)
+            return render_roi(rend, cam, [pose()], occ, a if flip["i"] % 2 else b, mode)
         return call
 
     return {"scissor, sizes alternate (default)": timed(alternating("scissor"), repeats),
-            "ROI-size framebuffer, same size": timed(lambda: rend.render_layers(cam, [pose()], occ, roi=a,
-                                                                               roi_mode="shift"), repeats),
+            "ROI-size framebuffer, same size": timed(lambda: render_roi(rend, cam, [pose()], occ, a, "shift"),
+                                                     repeats),
             "ROI-size framebuffer, sizes alternate": timed(alternating("shift"), repeats)}
 
 
@@ -183,18 +215,18 @@ def roi_exactness(cam, trials: int) -> dict:
     for surface, noise in (("smooth body", 0.0), ("lumpy body (faces interpenetrate)", 0.05)):
         rng = np.random.default_rng(5)
         res = {m: {"part": 0, "mask": 0, "albedo": 0, "depth": 0, "max_depth_diff_m": 0.0}
-               for m in ("scissor", "shift", "offset")}
+               for m in ROI_MODES}
         pixels = person = 0
         for _ in range(trials):
             body = body_mesh(rng, (rng.uniform(0.5, 9), rng.uniform(14, 45), 0.875), noise)
             occ = occluders(rng)
             full = rend.render_layers(cam, [body], occ)
-            box = R.projected_box(cam, body.vertices, frame, margin=int(rng.integers(0, 9)))
+            box = projected_box(cam, body.vertices, frame, margin=int(rng.integers(0, 9)))
             sl = box.slices()
             pixels += box.area
             person += int(full.mask[sl].sum())
             for mode, r in res.items():
-                lay = rend.render_layers(cam, [body], occ, roi=box, roi_mode=mode)
+                lay = render_roi(rend, cam, [body], occ, box, mode)
                 for k in LAYERS:
                     ref, got = getattr(full, k)[..., sl[0], sl[1]], getattr(lay, k)
                     diff = ref != got
@@ -208,12 +240,7 @@ def roi_exactness(cam, trials: int) -> dict:
 def gl_renderer_string() -> str:
     rend = R.get_worker_renderer()
     ctx = rend._holder.get("ctx")
-    if ctx is None or ctx.osr is None:
-        return "unknown"
-    from OpenGL import GL
-
-    ctx.osr._platform.make_current()
-    return GL.glGetString(GL.GL_RENDERER).decode()
+    return "unknown" if ctx is None or ctx.osr is None else ctx.renderer_string()
 
 
 def print_table(title: str, rows: dict) -> None:

@@ -3,8 +3,22 @@ import math
 import numpy as np
 import pytest
 
-from thermalsynth_torch.camera import (LTD_GROUND_POINTS, LTD_IMAGE_POINTS, PinholeCamera, calibrate,
-                                       focal_from_hfov)
+from thermalsynth_torch.camera import (
+    LTD_GROUND_POINTS,
+    LTD_IMAGE_POINTS,
+    PinholeCamera,
+    calibrate,
+    focal_from_hfov,
+    projected_box,
+)
+from thermalsynth_torch.roi import Box
+
+FRAME = (288, 384)  # (height, width) pixels
+
+
+def corners(x, y, z) -> np.ndarray:
+    """The 8 corners of the axis-aligned box with the given (lo, hi) ranges."""
+    return np.array([[a, b, c] for a in x for b in y for c in z], np.float64)
 
 
 def test_focal_from_table1_fov():
@@ -54,3 +68,47 @@ def test_bad_correspondences():
         calibrate(LTD_IMAGE_POINTS[:3], LTD_GROUND_POINTS[:3])
     with pytest.raises(ValueError, match="non-finite"):
         calibrate(((np.nan, 1.0),) + LTD_IMAGE_POINTS[1:], LTD_GROUND_POINTS)
+
+
+def test_projected_box_by_hand():
+    # Identity pose, f = 500, principal point (192, 144): u = 500 x / z + 192.
+    # x in [0.2, 0.6], z in [4, 5]: u from 500 * 0.2 / 5 + 192 = 212 to
+    # 500 * 0.6 / 4 + 192 = 267; y in [-0.3, 0.1]: v from 106.5 to 156.5.
+    # Pixel i covers [i - 0.5, i + 0.5), so v = 106.5 is in row 107.
+    cam = PinholeCamera(384, 288, 500.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    pts = corners((0.2, 0.6), (-0.3, 0.1), (4.0, 5.0))
+    assert projected_box(cam, pts, FRAME) == Box(107, 158, 212, 268)
+    assert projected_box(cam, pts, FRAME, margin=3) == Box(104, 161, 209, 271)
+    # The pose is applied: a camera 1 m behind the world origin sees the box 1 m farther.
+    back = PinholeCamera(384, 288, 500.0, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0))
+    assert projected_box(back, pts - (0, 0, 1), FRAME) == Box(107, 158, 212, 268)
+    # A margin never leaves the frame.
+    assert projected_box(cam, corners((0.0, 0.1), (0.0, 0.1), (1.0, 2.0)), FRAME, margin=500) == Box.full(FRAME)
+
+
+def test_projected_box_across_the_near_plane_by_hand():
+    # x in [0.9, 1.1], y in [-0.1, 0.1], z from -5 (behind) to 5. In front:
+    # u from 500 * 0.9 / 5 + 192 = 282; the part near z = znear = 0.05 reaches
+    # u = 500 * 0.9 / 0.05 + 192 >> 384 and v far past both edges. Projecting
+    # the points behind the camera instead would wrap to u < 192.
+    cam = PinholeCamera(384, 288, 500.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert projected_box(cam, corners((0.9, 1.1), (-0.1, 0.1), (-5.0, 5.0)), FRAME) == Box(0, 288, 282, 384)
+
+
+def test_projected_box_behind_outside_and_far():
+    cam = PinholeCamera(384, 288, 500.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    cube = corners((-0.5, 0.5), (-0.5, 0.5), (-0.5, 0.5))
+    assert projected_box(cam, cube + (0, 0, -5), FRAME, 4) is None  # behind the camera
+    assert projected_box(cam, cube + (0, 0, 0.04 - 0.5), FRAME) is None  # z <= 0.04: all nearer than znear = 0.05
+    assert projected_box(cam, cube + (30, 0, 5), FRAME, 4) is None  # beside the frame
+    assert projected_box(cam, np.zeros((0, 3)), FRAME) is None
+    b = projected_box(cam, cube + (1.8, 0, 5), FRAME, 0)  # partly right of the frame
+    # u from 500 * 1.3 / 5.5 + 192 = 310.18 -> column 310; clipped at the right edge.
+    assert b == Box(int(np.floor(144 - 250 / 4.5 + 0.5)), int(np.floor(144 + 250 / 4.5 + 0.5)) + 1, 310, 384)
+    assert projected_box(cam, cube + (1.8, 0, 5), FRAME, 8).x0 == b.x0 - 8
+    far = projected_box(cam, cube * [0.5, 1.75, 0.5] + (0, 0, 5000.0), FRAME, 2)  # 5 km away
+    assert far is not None and far.width <= 6 and far.height <= 6
+    with pytest.raises(ValueError, match="NaN"):
+        projected_box(cam, np.array([[0, 0, np.nan]]), FRAME)
+    with pytest.raises(ValueError, match="margin"):
+        projected_box(cam, cube + (0, 0, 5), FRAME, -1)

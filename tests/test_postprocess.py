@@ -3,12 +3,18 @@ import numpy as np
 import pytest
 import torch
 
+from thermalsynth_torch import load_config
 from thermalsynth_torch.composite import screen_composite
 from thermalsynth_torch.jpeg import block_support, jpeg_codec, jpeg_foreground, jpeg_kornia, jpeg_opencv
-from thermalsynth_torch.postprocess import (ForegroundPipeline, degrade_and_composite, gaussian_blur, hash_uniform,
-                                            noise_lerp)
+from thermalsynth_torch.postprocess import (
+    BLUR_SIGMA_121,
+    ForegroundPipeline,
+    degrade_and_composite,
+    gaussian_blur,
+    hash_uniform,
+    noise_lerp,
+)
 from thermalsynth_torch.roi import Box, align_box, mask_bbox, roi_box
-from thermalsynth_torch import load_config
 
 
 def psnr(a, b):
@@ -33,11 +39,15 @@ def test_screen_identities_and_hand_value():
 def test_default_blur_is_binomial_kernel():
     x = torch.zeros(1, 1, 7, 7, dtype=torch.float64)
     x[..., 3, 3] = 16.0
-    y = gaussian_blur(x, 3, 0.8493218)
+    y = gaussian_blur(x, 3, BLUR_SIGMA_121)
     k = torch.tensor([1.0, 2.0, 1.0], dtype=torch.float64)
     ref = torch.outer(k, k)  # 16 * [1,2,1]^T[1,2,1] / 16
     assert torch.allclose(y[0, 0, 2:5, 2:5], ref, atol=1e-6)
     assert y.sum().item() == pytest.approx(16.0)
+    # In float32 the default kernel is the binomial one exactly.
+    y32 = gaussian_blur(x.float())
+    assert torch.equal(y32[0, 0, 2:5, 2:5], ref.float()) and y32.sum().item() == 16.0
+    assert load_config(None).postprocess.blur_sigma == BLUR_SIGMA_121
     assert torch.equal(gaussian_blur(x, 3, 0.0), x)
     with pytest.raises(ValueError, match="odd"):
         gaussian_blur(x, 4, 1.0)
@@ -194,7 +204,7 @@ def test_roi_equals_full_frame_and_leaves_background_alone(backend):
     outside[..., box.y0:box.y1, box.x0:box.x1] = False
     assert torch.equal(roi[outside], bg[outside])
     # Background pixels in blocks without person are untouched even inside the ROI.
-    keep = block_support(gaussian_blur(fg, 3, 0.8493218) > 0)
+    keep = block_support(gaussian_blur(fg, 3, BLUR_SIGMA_121) > 0)
     assert torch.equal(full[~keep], bg[~keep])
     assert (full[mask > 0] >= bg[mask > 0] - 1e-3).all()  # screen never darkens
     assert (full - bg).abs().sum() > 0

@@ -1,5 +1,7 @@
-"""The per-worker renderer: pinhole agreement with camera.project, exact per-face
-layers, occlusion, ROI == full frame, DataLoader workers, projected boxes."""
+"""The per-worker renderer and its GL context: pinhole agreement with
+camera.project, exact per-face layers, occlusion, ROI == full frame, buffer
+reuse, DataLoader workers (fork and spawn), projected boxes against rendered
+pixels."""
 import os
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")  # before anything imports OpenGL
@@ -15,9 +17,9 @@ import pytest
 import torch
 import trimesh
 
-from thermalsynth_torch.camera import PinholeCamera, calibrate
-from thermalsynth_torch.render import (RenderMesh, WorkerRenderer, context_created_in, get_worker_renderer,
-                                       projected_box, render_layers)
+from thermalsynth_torch.camera import PinholeCamera, calibrate, projected_box
+from thermalsynth_torch.gl_context import context_created_in
+from thermalsynth_torch.render import RenderMesh, WorkerRenderer, get_worker_renderer, render_layers
 from thermalsynth_torch.roi import Box
 
 LAYERS = ("albedo", "part", "mask", "depth")
@@ -149,7 +151,7 @@ def test_two_adjacent_faces_keep_exact_albedo_and_part():
     assert set(np.unique(lay.part)) == {-1, 3, 5}
     assert set(np.unique(lay.mask)) == {0.0, 1.0}
     assert ((lay.part >= 0) == (lay.mask == 1)).all()
-    for label, colour in zip((3, 5), colours):
+    for label, colour in zip((3, 5), colours, strict=True):
         sel = lay.part == label
         assert sel.sum() > 1000
         assert (lay.albedo[:, sel] == colour[:, None]).all()  # bit-exact float32, no 8-bit step
@@ -275,6 +277,27 @@ def test_context_is_lazy_per_process_and_reusable():
     assert get_worker_renderer() is get_worker_renderer()
 
 
+def test_buffer_reused_with_other_face_roles_matches_a_fresh_context():
+    # The same number of faces, coloured differently (a mesh moves from the
+    # people to the occluders and back): the buffer is updated in place, and
+    # the ids must follow the new roles exactly.
+    cam, meshes, occ = quay_scene(np.random.default_rng(7))
+    other = box_mesh((0.5, 0.4, 1.75), (3, 25, 0.875), name="other")
+    r = WorkerRenderer()
+    fresh = WorkerRenderer()
+    try:
+        for people, occluders in [(meshes + [other], occ), (meshes, [other] + occ), (meshes + [other], occ)]:
+            got = r.render_layers(cam, people, occluders)
+            ref = fresh.render_layers(cam, people, occluders)
+            fresh.close()
+            assert got.mask.sum() > 0
+            for k in LAYERS:
+                assert np.array_equal(getattr(got, k), getattr(ref, k)), k
+    finally:
+        r.close()
+        fresh.close()
+
+
 class RenderItems(torch.utils.data.IterableDataset):
     """Renders scene ``i`` for each ``i`` of this worker's share of ``seeds``,
     with ``renderer`` or else the worker's own (:func:`render_layers`)."""
@@ -303,7 +326,7 @@ def _loader_check_main() -> None:
     from thermalsynth_torch import render as R
 
     out = {"pyrender_at_start": "pyrender" in sys.modules,
-           "ctx_at_start": R.has_worker_context() or R.context_created_in()}
+           "ctx_at_start": R.has_worker_context() or context_created_in()}
     seeds = list(range(10, 16))
 
     def run(ctx_name, renderer=None):
@@ -313,7 +336,7 @@ def _loader_check_main() -> None:
 
     got = run("fork")
     out["pyrender_after_fork_workers"] = "pyrender" in sys.modules
-    out["ctx_after_fork_workers"] = R.has_worker_context() or R.context_created_in()
+    out["ctx_after_fork_workers"] = R.has_worker_context() or context_created_in()
     parent = {}
     for s in seeds:
         cam, meshes, occ = quay_scene(np.random.default_rng(s))
@@ -386,24 +409,7 @@ def test_dataloader_workers_render_in_their_own_contexts():
     assert out["parent_again_equal"] and out["parent_ctx_pid"] == out["parent_pid"]
 
 
-# --------------------------------------------------------------------------- projected_box
-
-
-def test_projected_box_behind_outside_and_far():
-    cam = PinholeCamera(384, 288, 500.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-    cube = trimesh.creation.box(extents=(1, 1, 1)).vertices
-    assert projected_box(cam, cube + (0, 0, -5), FRAME, 4) is None  # behind the camera
-    assert projected_box(cam, cube + (30, 0, 5), FRAME, 4) is None  # beside the frame
-    assert projected_box(cam, np.zeros((0, 3)), FRAME) is None
-    b = projected_box(cam, cube + (1.8, 0, 5), FRAME, 0)  # partly right of the frame
-    assert b is not None and b.x1 == 384 and 0 < b.x0 < 384 and b.y0 > 0 and b.y1 < 288
-    uv, _ = cam.project(cube + (1.8, 0, 5))
-    assert b.x0 == int(np.floor(uv[:, 0].min() + 0.5))
-    assert projected_box(cam, cube + (1.8, 0, 5), FRAME, 8).x0 == b.x0 - 8
-    far = projected_box(cam, cube * [0.5, 1.75, 0.5] + (0, 0, 5000.0), FRAME, 2)  # 5 km away
-    assert far is not None and far.width <= 6 and far.height <= 6
-    with pytest.raises(ValueError, match="NaN"):
-        projected_box(cam, np.array([[0, 0, np.nan]]), FRAME)
+# --------------------------------------------------------------------------- projected_box vs rendered pixels
 
 
 def test_projected_box_straddling_the_camera_plane_does_not_wrap():

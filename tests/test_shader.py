@@ -6,9 +6,19 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from thermalsynth_torch import load_config
-from thermalsynth_torch.shader import (DTYPE_TOLERANCE, MATERIAL_EMISSIVITY, NATIVE_DTYPE_TOLERANCE, ThermalShader, blend_emissivity,
-                                       color_emissivity, luminance, radiant_exitance, thermal_intensity,
-                                       thermal_shade)
+from thermalsynth_torch.shader import (
+    DTYPE_TOLERANCE,
+    MATERIAL_EMISSIVITY,
+    NATIVE_DTYPE_TOLERANCE,
+    PAPER_BODY_TEMPERATURE_K,
+    ThermalShader,
+    blend_emissivity,
+    color_emissivity,
+    luminance,
+    radiant_exitance,
+    thermal_intensity,
+    thermal_shade,
+)
 
 SIGMA = 5.6704e-8
 
@@ -26,6 +36,9 @@ def test_worked_example_white_albedo_gives_41_17():
     # 0.31 * 0.84 + 0.69 * 0.95 = 0.9159; 0.9159 * 5.6704e-8 * 300.5^4 = 423.48 W/m^2; *0.05 + 20
     assert p.item() == pytest.approx(41.174, abs=1e-3)
     assert p.item() == pytest.approx(ref_pixel((1, 1, 1)), rel=1e-12)
+    # The defaults are the paper's body temperature (section 3.3), here and in the config.
+    assert PAPER_BODY_TEMPERATURE_K == 300.5 and ThermalShader().temperature_k == 300.5
+    assert load_config(None).shader.temperature_k == 300.5
 
 
 def test_equations_2_and_3_by_hand():

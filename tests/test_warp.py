@@ -4,8 +4,7 @@ import pytest
 import torch
 
 from thermalsynth_torch import load_config
-from thermalsynth_torch.warp import (polygon_mask, validate_polygon, water_homography, water_warp,
-                                     water_warp_opencv)
+from thermalsynth_torch.warp import polygon_mask, validate_polygon, water_homography, water_warp, water_warp_opencv
 
 POLY = load_config().warp.polygon
 
@@ -18,7 +17,7 @@ def test_corners_map_to_rectangle_corners():
 
 def test_a_marked_corner_pixel_lands_in_the_output_corner():
     img = np.zeros((288, 384), np.float32)
-    for (x, y), v in zip(POLY, (50, 100, 150, 200)):
+    for (x, y), v in zip(POLY, (50, 100, 150, 200), strict=True):
         img[int(round(y)), int(round(x))] = v
     out = water_warp(torch.from_numpy(img)[None], POLY)[0].numpy()
     assert out[0, 0] == pytest.approx(50, abs=1)

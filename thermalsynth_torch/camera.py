@@ -8,16 +8,19 @@ search the focal length that minimises the reprojection error.
 
 World frame: the quay plane is Z = 0, X runs across the quay (away from the
 water), Y along it, metres; Z = X x Y. Camera frame: OpenCV (x right, y down,
-z forward).
+z forward); pixel centres at integer coordinates (pixel ``[row r, col c]``
+sees the ray that :meth:`PinholeCamera.project` maps to ``(u, v) = (c, r)``).
 """
 from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import cv2
 import numpy as np
+
+from .roi import Box
 
 LTD_IMAGE_POINTS = ((100.0, 216.0), (68.0, 144.0), (258.0, 132.0), (320.0, 154.0))
 """Image pixels (x, y) of the measured ground points (LTD README)."""
@@ -77,6 +80,54 @@ class PinholeCamera:
         h = cam[front] @ self.K.T
         uv[front] = h[:, :2] / h[:, 2:3]
         return uv, z
+
+
+def projected_box(camera: PinholeCamera, vertices_world: np.ndarray, frame_size: tuple[int, int],
+                  margin: int = 0, znear: float = 0.05) -> Box | None:
+    """Pixel box that holds every pixel the vertices' convex hull can cover.
+
+    ``vertices_world`` (N, 3) world metres; ``frame_size`` is (height, width)
+    pixels, ``margin`` pixels added on every side after the test for
+    visibility, ``znear`` metres (the renderer's near plane). The box is
+    clipped to the frame; ``None`` when nothing in front of ``znear`` projects
+    into the frame.
+
+    Only the part of the hull in front of the near plane is drawn. When some
+    vertices are behind it, that part's corners also include points on the
+    plane z = znear, whose camera x (and y) lie within the range of all the
+    vertices; projecting that range at z = znear bounds them (conservatively,
+    usually out to the frame edge) instead of letting points behind the camera
+    wrap around to the other side.
+    """
+    h, w = frame_size
+    if margin < 0:
+        raise ValueError(f"projected_box: margin must be >= 0, got {margin}")
+    p = np.asarray(vertices_world, dtype=np.float64).reshape(-1, 3)
+    if not np.isfinite(p).all():
+        raise ValueError("projected_box: vertices contain NaN or Inf")
+    if len(p) == 0:
+        return None
+    cam = p @ camera.R.T + camera.t
+    z = cam[:, 2]
+    front = z >= znear
+    if not front.any():
+        return None
+    K = camera.K
+    f = np.array([K[0, 0], K[1, 1]])
+    c = np.array([K[0, 2], K[1, 2]])
+    uv = cam[front, :2] / z[front, None] * f + c
+    lo, hi = uv.min(axis=0), uv.max(axis=0)
+    if not front.all():
+        near = np.stack([cam[:, :2].min(axis=0), cam[:, :2].max(axis=0)]) / znear * f + c
+        lo, hi = np.minimum(lo, near.min(axis=0)), np.maximum(hi, near.max(axis=0))
+    # Pixel i covers u in [i - 0.5, i + 0.5) (OpenCV's integer pixel centres).
+    x0, y0 = np.floor(lo + 0.5)
+    x1, y1 = np.floor(hi + 0.5) + 1
+    if x1 <= 0 or y1 <= 0 or x0 >= w or y0 >= h:
+        return None
+    x0, y0 = max(int(x0) - margin, 0), max(int(y0) - margin, 0)
+    x1, y1 = min(int(min(x1, w)) + margin, w), min(int(min(y1, h)) + margin, h)
+    return Box(y0, y1, x0, x1)
 
 
 def _solve_pose(ground_xy: np.ndarray, image_xy: np.ndarray, K: np.ndarray):

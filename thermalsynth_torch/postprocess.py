@@ -3,8 +3,8 @@
 Applied to the synthetic foreground only (a shaded person on black, in 8-bit
 levels), in the paper's order:
 
-1. :func:`gaussian_blur` -- 3x3 Gaussian (kornia); the default sigma 0.8493
-   makes the kernel exactly the binomial [1, 2, 1] / 4.
+1. :func:`gaussian_blur` -- 3x3 Gaussian (kornia); the default sigma
+   (``BLUR_SIGMA_121``) makes the kernel exactly the binomial [1, 2, 1] / 4.
 2. :func:`noise_lerp` -- ``F + a * m * (U - F)`` with ``U`` uniform in
    [low, high] levels and ``m`` the person mask: noise on the person only.
    ``U`` is a counter-based hash of (seed, frame, y, x), so a crop draws the
@@ -33,8 +33,12 @@ from .roi import Box, roi_box
 
 _MASK32 = 0xFFFFFFFF
 
+BLUR_SIGMA_121 = 0.8493218
+"""Gaussian sigma, pixels, that makes kornia's 3x3 kernel exactly [1, 2, 1] / 4
+in float32: exp(-1 / (2 sigma^2)) = 1/2, i.e. sigma = 1 / sqrt(2 ln 2), to 7 decimals."""
 
-def gaussian_blur(x: Tensor, kernel_size: int = 3, sigma: float = 0.8493218) -> Tensor:
+
+def gaussian_blur(x: Tensor, kernel_size: int = 3, sigma: float = BLUR_SIGMA_121) -> Tensor:
     """Gaussian blur of each ``(H, W)`` image of ``x`` ``(..., H, W)``.
 
     Borders are reflected. ``sigma == 0`` or ``kernel_size == 1`` returns ``x``.
@@ -112,7 +116,7 @@ def noise_lerp(fg: Tensor, mask: Tensor, amount: float, seed: Tensor | int = 0, 
 
 
 def degrade_foreground(fg: Tensor, mask: Tensor, seed: Tensor | int = 0, blur_kernel: int = 3,
-                       blur_sigma: float = 0.8493218, noise_amount: float = 0.1, noise_low: float = 0.0,
+                       blur_sigma: float = BLUR_SIGMA_121, noise_amount: float = 0.1, noise_low: float = 0.0,
                        noise_high: float = 255.0, jpeg_quality: int = 5, jpeg_backend: str = "opencv",
                        origin: tuple[int, int] = (0, 0)) -> Tensor:
     """Blur, noise and JPEG (steps 1-3) on a full frame or an aligned crop.
@@ -191,7 +195,7 @@ def degrade_and_composite(fg: Tensor, mask: Tensor, bg: Tensor, seed: Tensor | i
 class ForegroundPipeline(nn.Module):
     """Module form of :func:`degrade_and_composite` holding the config settings."""
 
-    def __init__(self, blur_kernel: int = 3, blur_sigma: float = 0.8493218, noise_amount: float = 0.1,
+    def __init__(self, blur_kernel: int = 3, blur_sigma: float = BLUR_SIGMA_121, noise_amount: float = 0.1,
                  noise_low: float = 0.0, noise_high: float = 255.0, jpeg_quality: int = 5,
                  jpeg_backend: str = "opencv", roi_margin: int = 8, use_roi: bool = True) -> None:
         super().__init__()
@@ -202,7 +206,7 @@ class ForegroundPipeline(nn.Module):
         self.use_roi = use_roi
 
     @classmethod
-    def from_config(cls, cfg) -> "ForegroundPipeline":
+    def from_config(cls, cfg) -> ForegroundPipeline:
         """From a :class:`~thermalsynth_torch.config.PostprocessConfig`."""
         return cls(cfg.blur_kernel, cfg.blur_sigma, cfg.noise_amount, cfg.noise_low, cfg.noise_high,
                    cfg.jpeg_quality, cfg.jpeg_backend, cfg.roi_margin, cfg.use_roi)

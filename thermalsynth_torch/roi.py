@@ -53,13 +53,13 @@ class Box:
         r, c = self.slices()
         return x[..., r, c]
 
-    def grow(self, pad: int, frame_size: tuple[int, int]) -> "Box":
+    def grow(self, pad: int, frame_size: tuple[int, int]) -> Box:
         """The box grown by ``pad`` pixels on every side, clipped to the frame."""
         h, w = frame_size
         return Box(max(self.y0 - pad, 0), min(self.y1 + pad, h), max(self.x0 - pad, 0), min(self.x1 + pad, w))
 
     @staticmethod
-    def full(frame_size: tuple[int, int]) -> "Box":
+    def full(frame_size: tuple[int, int]) -> Box:
         return Box(0, frame_size[0], 0, frame_size[1])
 
 

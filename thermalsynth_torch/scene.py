@@ -44,13 +44,6 @@ class SceneMesh:
     label: int
 
 
-def _box(x0, x1, y0, y1, z0, z1) -> tuple[np.ndarray, np.ndarray]:
-    v = np.array([[x, y, z] for z in (z0, z1) for y in (y0, y1) for x in (x0, x1)], dtype=np.float32)
-    f = np.array([[0, 2, 1], [1, 2, 3], [4, 5, 6], [5, 7, 6], [0, 1, 4], [1, 5, 4],
-                  [2, 6, 3], [3, 6, 7], [0, 4, 2], [2, 4, 6], [1, 3, 5], [3, 7, 5]], dtype=np.int32)
-    return v, f
-
-
 def quay_block(drop_m: float, batter_m: float, y_range=(-100.0, 400.0), depth_m: float = 80.0) -> SceneMesh:
     """The quay as a solid prism: top at Z = 0 (X >= 0), sloped wall from the
     edge (X = 0, Z = 0) to its foot (X = -batter, Z = -drop), then down to the
@@ -101,7 +94,7 @@ class HarbourScene:
         return self.camera.height, self.camera.width
 
     @classmethod
-    def from_config(cls, cfg) -> "HarbourScene":
+    def from_config(cls, cfg) -> HarbourScene:
         """From a :class:`~thermalsynth_torch.config.Config` (camera, scene, warp)."""
         sc = cfg.scene
         cam, err = calibrate(sc.image_points, sc.ground_points, cfg.camera.width, cfg.camera.height,
@@ -114,12 +107,3 @@ class HarbourScene:
         return cls(cam, err, sc.drop_m, sc.wall_batter_m, tuple(sc.quay_y_range),
                    (quay_block(sc.drop_m, sc.wall_batter_m), water_surface(sc.drop_m, sc.wall_batter_m)),
                    occ.astype(bool), poly, polygon_mask(poly, frame))
-
-    def in_water(self, points_world: np.ndarray) -> np.ndarray:
-        """Which world points lie beyond the wall foot and at or below the water surface."""
-        p = np.asarray(points_world).reshape(-1, 3)
-        return (p[:, 0] < -self.wall_batter_m) & (p[:, 2] <= -self.drop_m + 1e-6)
-
-    def below_quay_level(self, points_world: np.ndarray, tol_m: float = 0.05) -> np.ndarray:
-        """Which world points are below the quay surface level Z = 0 (beyond ``tol_m``)."""
-        return np.asarray(points_world).reshape(-1, 3)[:, 2] < -tol_m

@@ -45,8 +45,13 @@ WHITE_EMISSIVITY = 0.84
 BLACK_WHITE_SPREAD = 0.15
 """Emissivity difference between black and white surfaces (Eq. 3)."""
 
-T_REF_K = 300.5
-"""Reference temperature of the scaled Stefan-Boltzmann evaluation, kelvin."""
+PAPER_BODY_TEMPERATURE_K = 300.5
+"""Body temperature of the paper (section 3.3: "an average value of 300.5"), kelvin."""
+
+T_REF_K = PAPER_BODY_TEMPERATURE_K
+"""Reference temperature of the scaled Stefan-Boltzmann evaluation, kelvin. A
+numerical choice, not a physical one: any value near body temperature keeps
+T / T_ref about 1; it is set equal to the paper's body temperature."""
 
 MATERIAL_EMISSIVITY: dict[str, float] = {
     # Table 1 of the paper (values from Kane et al.).
@@ -179,7 +184,7 @@ def thermal_intensity(emissivity: Tensor | float, temperature_k: Tensor | float,
 
 
 def thermal_shade(albedo: Tensor, emissivity_material: Tensor | float = 0.95,
-                  temperature_k: Tensor | float = 300.5, blend_factor: float = 0.31,
+                  temperature_k: Tensor | float = PAPER_BODY_TEMPERATURE_K, blend_factor: float = 0.31,
                   blend_factor_on: str = "color", gain: float = 0.05, level: float = 20.0,
                   upcast: bool = True) -> Tensor:
     """Full shader: albedo ``(..., 3, H, W)`` in [0, 1] -> ``p`` ``(..., H, W)`` in 8-bit levels.
@@ -209,7 +214,7 @@ class ThermalShader(nn.Module):
     Build one from the config with :meth:`from_config`.
     """
 
-    def __init__(self, emissivity_material: float = 0.95, temperature_k: float = 300.5,
+    def __init__(self, emissivity_material: float = 0.95, temperature_k: float = PAPER_BODY_TEMPERATURE_K,
                  blend_factor: float = 0.31, blend_factor_on: str = "color", gain: float = 0.05,
                  level: float = 20.0) -> None:
         super().__init__()
@@ -225,7 +230,7 @@ class ThermalShader(nn.Module):
         self.level = level
 
     @classmethod
-    def from_config(cls, cfg) -> "ThermalShader":
+    def from_config(cls, cfg) -> ThermalShader:
         """From a :class:`~thermalsynth_torch.config.ShaderConfig`."""
         eps = cfg.material_emissivity
         if eps is None:
