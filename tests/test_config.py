@@ -1,6 +1,6 @@
 import pytest
 
-from thermalsynth_torch import ConfigError, load_config
+from thermalsynth_torch import ConfigError, load_config, shipped_configs
 from thermalsynth_torch.config import config_from_dict, parse_override
 
 from conftest import REPO
@@ -100,3 +100,28 @@ def test_partial_file_keeps_other_defaults(tmp_path):
     assert cfg.postprocess.jpeg_quality == 50 and cfg.seed == 7
     assert cfg.postprocess.blur_kernel == 3 and cfg.shader.gain == 0.05
     assert cfg.to_dict()["warp"]["polygon"][1] == [55.2, 106.0]
+
+
+def test_shipped_configs_load_by_name_and_equal_the_checkout_files():
+    stems = sorted(p.stem for p in (REPO / "configs").glob("*.yaml"))
+    assert list(shipped_configs()) == stems and {"default", "quick", "paper_alexnet"} <= set(stems)
+    for name in stems:
+        assert load_config(name) == load_config(REPO / "configs" / f"{name}.yaml"), name
+    assert load_config("quick") != load_config()  # a name really reads its file ...
+    assert load_config("quick", ["seed=3"]).seed == 3  # ... and overrides still apply on top
+
+
+def test_config_names_and_paths_are_told_apart(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ConfigError) as e:
+        load_config("quik")
+    msg = str(e.value)
+    assert "\n" not in msg and msg.startswith("config 'quik' is not a shipped config")
+    assert msg.endswith("shipped configs: " + ", ".join(shipped_configs()))
+    # A path (separator or .yaml suffix) is never looked up by name.
+    for path in ("quick.yaml", "configs/quick.yaml"):
+        with pytest.raises(ConfigError, match=f"config file '{path}' does not exist; shipped configs: default"):
+            load_config(path)
+    # An existing file wins over the shipped config of the same name.
+    (tmp_path / "quick").write_text("seed: 11\n")
+    assert load_config("quick").seed == 11 and load_config("quick").train == load_config().train

@@ -3,14 +3,17 @@
 Every section is a frozen dataclass whose fields carry their constraints in
 ``metadata`` (``ge``/``gt``/``le``/``lt`` bounds, ``choices``, list lengths).
 :func:`load_config` merges, in order, the built-in defaults, an optional YAML
-file and ``section.key=value`` overrides, and rejects an unknown key, a wrong
-type or an out-of-range value with a :class:`ConfigError` that names the key,
-the value and what is allowed.
+file (a path, or the name of a config shipped with the package, see
+:func:`shipped_configs`) and ``section.key=value`` overrides, and rejects an
+unknown key, a wrong type or an out-of-range value with a :class:`ConfigError`
+that names the key, the value and what is allowed.
 """
 from __future__ import annotations
 
 import dataclasses
+import importlib.resources
 import math
+import os
 import types
 import typing
 from pathlib import Path
@@ -458,23 +461,61 @@ def config_from_dict(data: Mapping[str, Any] | None) -> Config:
     return cfg
 
 
-def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -> Config:
+# The repository's configs/ folder, installed under this name (pyproject.toml's package-dir).
+_SHIPPED = "thermalsynth_torch.configs"
+
+
+def shipped_configs() -> tuple[str, ...]:
+    """Names of the configs shipped with the package, for :func:`load_config`.
+
+    They are the repository's ``configs/*.yaml`` (installed as the package
+    ``thermalsynth_torch.configs``), named without the ``.yaml``:
+
+    >>> {"default", "quick", "paper_alexnet"} <= set(shipped_configs())
+    True
+    """
+    folder = importlib.resources.files(_SHIPPED)
+    return tuple(sorted(f.name[: -len(".yaml")] for f in folder.iterdir() if f.name.endswith(".yaml")))
+
+
+def _config_text(path: str | os.PathLike) -> tuple[str, str]:
+    """``(what, YAML text)`` of a config file or of a shipped config's name.
+
+    An existing file wins; otherwise a bare name (no path separator, no
+    ``.yaml`` / ``.yml``) is a shipped config, so ``--config quick`` works from
+    any folder and ``--config configs/quick.yaml`` from the checkout.
+    """
+    text = os.fspath(path)
+    if Path(text).is_file():
+        return f"config file {text!r}", Path(text).read_text()
+    names = shipped_configs()
+    is_name = not any(sep in text for sep in ("/", os.sep)) and not text.endswith((".yaml", ".yml"))
+    if is_name and text in names:
+        folder = importlib.resources.files(_SHIPPED)
+        return f"shipped config {text!r}", folder.joinpath(f"{text}.yaml").read_text()
+    what = "is not a shipped config" if is_name else "does not exist"
+    raise ConfigError(f"config {'' if is_name else 'file '}{text!r} {what}; shipped configs: {', '.join(names)}")
+
+
+def load_config(path: str | os.PathLike | None = None, overrides: Sequence[str] = ()) -> Config:
     """Load ``path`` (YAML; missing keys take their defaults), apply overrides.
 
+    ``path`` is a YAML file or the name of a shipped config (``"quick"``,
+    ``"paper_alexnet"``, ...: :func:`shipped_configs`); ``None`` takes the
+    built-in defaults, which equal the shipped ``"default"``.
+
     Raises:
-        ConfigError: unreadable file, unknown key, wrong type or out-of-range value.
+        ConfigError: missing file or unknown name, invalid YAML, unknown key, wrong type or out-of-range value.
     """
     data: dict = {}
     if path is not None:
-        p = Path(path)
-        if not p.is_file():
-            raise ConfigError(f"config file {str(p)!r} does not exist")
+        what, text = _config_text(path)
         try:
-            loaded = yaml.safe_load(p.read_text())
+            loaded = yaml.safe_load(text)
         except yaml.YAMLError as e:
-            raise ConfigError(f"config file {str(p)!r} is not valid YAML: {e}") from None
+            raise ConfigError(f"{what} is not valid YAML: {e}") from None
         if loaded is not None and not isinstance(loaded, Mapping):
-            raise ConfigError(f"config file {str(p)!r}: top level must be a mapping, got {type(loaded).__name__}")
+            raise ConfigError(f"{what}: top level must be a mapping, got {type(loaded).__name__}")
         data = dict(loaded or {})
     for ov in overrides:
         data = _deep_merge(data, parse_override(ov))

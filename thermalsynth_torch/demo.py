@@ -1,6 +1,6 @@
 """Background and compositing demo: the whole 2D chain on a synthetic silhouette.
 
-    python -m thermalsynth_torch.demo [--config FILE] [--out DIR] [-n N]
+    python -m thermalsynth_torch.demo [--config NAME|FILE] [--out DIR] [-n N]
                                       [--background DIR] [section.key=value ...]
 
 Takes the configured background source (the embedded procedural harbour by
@@ -21,8 +21,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
+from time import perf_counter
 
 import cv2
 import numpy as np
@@ -100,7 +100,11 @@ def _edge_from_polygon(polygon) -> tuple[tuple[float, float], tuple[float, float
 
 
 def render_samples(cfg: Config, n: int) -> list[dict]:
-    """Composite ``n`` demo samples; returns dicts of numpy arrays and timings."""
+    """Composite ``n`` demo samples; returns dicts of numpy arrays and timings.
+
+    ``ms`` is the wall time of shading, post-processing, compositing and the
+    warp of one sample, milliseconds, after an untimed warm-up run.
+    """
     source = make_background_source(cfg)
     shader = ThermalShader.from_config(cfg.shader)
     pipeline = ForegroundPipeline.from_config(cfg.postprocess)
@@ -111,20 +115,33 @@ def render_samples(cfg: Config, n: int) -> list[dict]:
         rng = np.random.default_rng([cfg.seed, i])
         clip = source.clip(i % len(source), t_frames)
         albedo, part, mask = silhouette_frames(rng, frame_size, t_frames, _edge_from_polygon(cfg.warp.polygon))
-        t0 = time.perf_counter()
-        alb = torch.from_numpy(albedo)
-        part_t = torch.from_numpy(part)
-        # Part-based maps: bare skin warmer than clothing, cotton emissivity for cloth.
-        eps = torch.where(part_t == SKIN, MATERIAL_EMISSIVITY["human_skin"], MATERIAL_EMISSIVITY["cotton"])
-        temp = torch.where(part_t == SKIN, cfg.shader.temperature_k + 3.0, cfg.shader.temperature_k - 4.0)
-        fg = shader(alb, eps.float(), temp.float()) * torch.from_numpy(mask)
-        bg = torch.from_numpy(clip.frames).float()
-        comp = pipeline(fg[None], torch.from_numpy(mask)[None], bg[None], seed=i)[0]
-        warped = water_warp(comp, cfg.warp.polygon, cfg.warp.height, cfg.warp.width)
-        dt = time.perf_counter() - t0
+        args = (cfg, shader, pipeline, albedo, part, mask, clip.frames, i)
+        if i == 0:
+            # Untimed warm-up: the first call pays one-off costs (thread pools, kernel and
+            # codec set-up) that would dominate the median of a few samples.
+            _shade_and_composite(*args)
+        t0 = perf_counter()
+        comp, warped = _shade_and_composite(*args)
+        dt = perf_counter() - t0
         out.append({"composite": comp.numpy(), "warped": warped.numpy(), "background": clip.frames,
                     "clip_id": clip.clip_id, "ms": dt * 1e3})
     return out
+
+
+def _shade_and_composite(cfg: Config, shader: ThermalShader, pipeline: ForegroundPipeline, albedo: np.ndarray,
+                         part: np.ndarray, mask: np.ndarray, background: np.ndarray, seed: int):
+    """The timed chain of one sample: shade, degrade, composite onto ``background``, warp.
+
+    Returns the composite (T, H, W) and the warped clip (T, h, w), 8-bit levels.
+    """
+    part_t = torch.from_numpy(part)
+    # Part-based maps: bare skin warmer than clothing, cotton emissivity for cloth.
+    eps = torch.where(part_t == SKIN, MATERIAL_EMISSIVITY["human_skin"], MATERIAL_EMISSIVITY["cotton"])
+    temp = torch.where(part_t == SKIN, cfg.shader.temperature_k + 3.0, cfg.shader.temperature_k - 4.0)
+    fg = shader(torch.from_numpy(albedo), eps.float(), temp.float()) * torch.from_numpy(mask)
+    bg = torch.from_numpy(background).float()
+    comp = pipeline(fg[None], torch.from_numpy(mask)[None], bg[None], seed=seed)[0]
+    return comp, water_warp(comp, cfg.warp.polygon, cfg.warp.height, cfg.warp.width)
 
 
 def contact_sheet(samples: list[dict], polygon) -> np.ndarray:
@@ -159,7 +176,8 @@ def pad_tile(img: np.ndarray, h: int, gap: int = 6) -> np.ndarray:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m thermalsynth_torch.demo", description=__doc__.splitlines()[0])
-    ap.add_argument("--config", help="YAML config (default: built-in defaults)")
+    ap.add_argument("--config", help="shipped config name (quick, paper_alexnet, ...) or YAML file "
+                                     "(default: the built-in defaults)")
     ap.add_argument("--out", help="output folder (default: demo.out of the config)")
     ap.add_argument("-n", type=int, help="number of samples (default: demo.n_samples)")
     ap.add_argument("--background", help="folder of background frames (sets background.source=folder)")
@@ -185,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
                "pipeline_ms_median": float(np.median(ms)), "warped_shape": list(samples[0]["warped"].shape)}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     print(f"wrote {out / 'contact_sheet.png'} ({n} samples, shade+post-process+composite+warp "
-          f"{summary['pipeline_ms_median']:.1f} ms median per clip)")
+          f"{summary['pipeline_ms_median']:.1f} ms median per clip after a warm-up run)")
     return 0
 
 

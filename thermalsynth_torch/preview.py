@@ -1,7 +1,10 @@
 """Preview what the Dataset streams: a contact sheet and a GIF per clip.
 
-    python -m thermalsynth_torch.preview --config configs/default.yaml --out DIR -n 32 [--split train]
-                                         [section.key=value ...]
+    thermalsynth-preview --config default --out DIR -n 32 [--split train] [section.key=value ...]
+    python -m thermalsynth_torch.preview ...    (the same)
+
+``--config`` takes the name of a shipped config (``default``, ``quick``,
+``paper_alexnet``, ...) or a YAML file.
 
 Per sample the contact sheet shows the first full frame with the water
 polygon and the person's box drawn, the warped frames, and the warped clip as
@@ -16,12 +19,16 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from .config import ConfigError, load_config
 from .demo import pad_tile
+
+if TYPE_CHECKING:  # the sample pipeline loads the renderer: imported when rendering, not for --help
+    from .sample import SampleMeta
 
 
 def _full_frames(ds, index: int):
@@ -33,18 +40,18 @@ def _full_frames(ds, index: int):
     return render_sample(ds.config, st, rng, seed=index, keep_full=True)
 
 
-def _label_text(meta: dict) -> str:
-    return f"{'FALL' if meta['label'] == 1 else 'no fall'} {meta['kind']}"
+def _label_text(meta: SampleMeta) -> str:
+    return f"{'FALL' if meta.label == 1 else 'no fall'} {meta.kind}"
 
 
-def _tile(full: np.ndarray, warped: np.ndarray, meta: dict, polygon) -> np.ndarray:
+def _tile(full: np.ndarray, warped: np.ndarray, meta: SampleMeta, polygon) -> np.ndarray:
     f0 = cv2.cvtColor(np.clip(full[0], 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
     cv2.polylines(f0, [np.round(np.asarray(polygon) * 16).astype(np.int32)], True, (0, 220, 255), 1,
                   cv2.LINE_AA, shift=4)
-    if meta.get("box") is not None:
-        y0, y1, x0, x1 = meta["box"]
-        cv2.rectangle(f0, (x0, y0), (x1 - 1, y1 - 1), (0, 255, 0) if meta["label"] else (255, 160, 0), 1)
-    colour = (0, 0, 255) if meta["label"] == 1 else (255, 255, 255)
+    if meta.box is not None:
+        y0, y1, x0, x1 = meta.box
+        cv2.rectangle(f0, (x0, y0), (x1 - 1, y1 - 1), (0, 255, 0) if meta.label else (255, 160, 0), 1)
+    colour = (0, 0, 255) if meta.label == 1 else (255, 255, 255)
     cv2.putText(f0, _label_text(meta), (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, colour, 1, cv2.LINE_AA)
     h = f0.shape[0]
     w8 = (np.clip(warped, 0, 1) * 255).astype(np.uint8)
@@ -74,7 +81,8 @@ def _gif(path: Path, full: np.ndarray, warped: np.ndarray, polygon, duration_ms:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m thermalsynth_torch.preview", description=__doc__.splitlines()[0])
-    ap.add_argument("--config", help="YAML config (default: built-in defaults)")
+    ap.add_argument("--config", help="shipped config name (quick, paper_alexnet, ...) or YAML file "
+                                     "(default: the built-in defaults)")
     ap.add_argument("--out", required=True, help="output folder")
     ap.add_argument("-n", type=int, default=32, help="number of clips")
     ap.add_argument("--split", default="train", choices=("train", "val", "test"))
@@ -100,8 +108,8 @@ def main(argv: list[str] | None = None) -> int:
         warped, label, meta, full = _full_frames(ds, i)
         rows.append(_tile(full, warped, meta, cfg.warp.polygon))
         _gif(out / f"clip_{i:04d}.gif", full, warped, cfg.warp.polygon, int(cfg.motion.frame_interval_s * 1000))
-        summary.append({"index": i, "label": label, "kind": meta["kind"], "background": meta["background_id"],
-                        "box": meta["box"], "lod": meta.get("lod")})
+        summary.append({"index": i, "label": label, "kind": meta.kind, "background": meta.background_id,
+                        "box": meta.box, "lod": meta.lod})
     dt = time.perf_counter() - t0
     cols = 2
     w = max(r.shape[1] for r in rows)
