@@ -4,16 +4,19 @@ from __future__ import annotations
 import datetime as dt
 import json
 import os
+import re
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
+from thermalsynth_torch.backgrounds import check_source
 from thermalsynth_torch.backgrounds.base import BackgroundClip
-from thermalsynth_torch.backgrounds.folder import ImageFolderSource
+from thermalsynth_torch.backgrounds.folder import ImageFolderSource, ResizedFramesWarning
 from thermalsynth_torch.backgrounds.ltd import (
     LTDBackgroundSource,
     discover_ltd_clips,
@@ -28,6 +31,7 @@ from thermalsynth_torch.backgrounds.median import (
     read_frame_folder,
     sample_video_1fps,
 )
+from thermalsynth_torch.config import ConfigError, load_config
 
 REPO = Path(__file__).resolve().parents[1]
 LTD_FRAMES = Path(__file__).resolve().parents[2] / "shared" / "data" / "ltd"
@@ -176,7 +180,7 @@ def test_sample_video_fractional_fps_rounds_to_nearest_frame(tmp_path):
     # t = j s -> frame round(2.5 j), ties upwards; t = 10 s would be frame 25 (absent).
     picked = [0, 3, 5, 8, 10, 13, 15, 18, 20, 23]
     assert len(frames) == len(picked)
-    for f, k in zip(frames, picked):
+    for f, k in zip(frames, picked, strict=True):
         np.testing.assert_array_equal(f, decoded[k])
 
 
@@ -217,7 +221,8 @@ def test_discovery_layouts_and_names(tmp_path):
 
 def test_extraction_removes_blob_in_mask_keeps_outside_and_order(tmp_path):
     make_ltd_tree(tmp_path / "ltd")
-    summary = extract_backgrounds(tmp_path / "ltd", tmp_path / "cache", mask=write_mask(tmp_path / "m.png"), progress=False)
+    summary = extract_backgrounds(tmp_path / "ltd", tmp_path / "cache", mask=write_mask(tmp_path / "m.png"),
+                                  progress=False)
     assert summary.done == ["20210213/clip_25_1123"] and not summary.unreadable
     with np.load(tmp_path / "cache" / "20210213" / "clip_25_1123.npz") as z:
         frames = z["frames"]
@@ -437,7 +442,9 @@ def test_image_folder_grey_and_rgb_in_natural_order(tmp_path):
     first, second = source.clip(0, 3), source.clip(1, 3)
     np.testing.assert_array_equal(first.frames[0], grey[0])
     np.testing.assert_array_equal(first.frames[1], grey[1])
-    np.testing.assert_array_equal(first.frames[2], cv2.cvtColor(colour, cv2.COLOR_BGR2GRAY))
+    b, g, r = colour.astype(np.float64).transpose(2, 0, 1)  # cv2 writes BGR
+    luma = 0.299 * r + 0.587 * g + 0.114 * b  # ITU-R 601
+    assert np.abs(first.frames[2] - luma).max() <= 0.51
     np.testing.assert_array_equal(second.frames[2], grey[2])
     assert first.clip_id == f"{tmp_path.name}/f_1" and first.air_temperature_c is None
 
@@ -462,13 +469,29 @@ def test_image_folder_sizes(tmp_path):
     cv2.imwrite(str(tmp_path / "a_3.png"), np.full((12, 16), 200, np.uint8))
     with pytest.raises(ValueError, match=r"a_3\.png is 16x12.*a_1\.png is 8x6"):
         ImageFolderSource(tmp_path, n_frames=1)
-    source = ImageFolderSource(tmp_path, n_frames=1, frame_size=(3, 4))
-    assert source.frame_size == (3, 4) and source.clip(2).frames.shape == (1, 3, 4)
+    with pytest.warns(ResizedFramesWarning) as record:
+        source = ImageFolderSource(tmp_path, n_frames=1, frame_size=(6, 8))
+    assert source.frame_size == (6, 8) and source.clip(2).frames.shape == (1, 6, 8)
     assert source.clip(2).frames.min() == 200  # INTER_AREA of a flat image stays flat
+    # Once per source, naming the first resized file, its size and the target size.
+    assert len(record) == 1
+    assert re.search(r"a_3\.png is 16x12 \(W x H\), resized to 8x6; 1 of 3 frames", str(record[0].message))
+
+
+def test_image_folder_warns_once_for_many_resized_frames(tmp_path):
+    for k in range(5):
+        cv2.imwrite(str(tmp_path / f"f_{k}.png"), np.full((12, 16), 10 * k, np.uint8))
+    with pytest.warns(ResizedFramesWarning) as record:
+        source = ImageFolderSource(tmp_path, n_frames=3, frame_size=(6, 8))
+    assert len(record) == 1 and "f_0.png is 16x12" in str(record[0].message) and "5 of 5" in str(record[0].message)
+    assert [int(source.clip(i).frames[0, 0, 0]) for i in range(len(source))] == [0, 10, 20]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # frames of the target size: no warning
+        ImageFolderSource(tmp_path, n_frames=3, frame_size=(12, 16))
 
 
 def test_image_folder_errors(tmp_path):
-    with pytest.raises(ValueError, match="no images"):
+    with pytest.raises(ValueError, match=r"holds no image files \(\.png, \.jpg"):
         ImageFolderSource(tmp_path)
     with pytest.raises(FileNotFoundError, match="missing_dir"):
         ImageFolderSource(tmp_path / "missing_dir")
@@ -478,7 +501,7 @@ def test_image_folder_errors(tmp_path):
     deep = tmp_path / "deep"
     deep.mkdir()
     cv2.imwrite(str(deep / "d.png"), np.full((4, 4), 1000, np.uint16))
-    with pytest.raises(ValueError, match=r"d\.png.*8-bit.*uint16"):
+    with pytest.raises(ValueError, match=r"d\.png: 16-bit image \(uint16 pixels\); expected 8-bit"):
         ImageFolderSource(tmp_path, n_frames=1)
     (deep / "d.png").write_bytes(b"junk")
     with pytest.raises(ValueError, match=r"d\.png"):
@@ -498,3 +521,79 @@ def test_real_ltd_frames_through_image_folder():
     triples = ImageFolderSource(LTD_FRAMES, n_frames=3)
     assert len(triples) == n - 2
     np.testing.assert_array_equal(triples.clip(1).frames[0], singles.clip(1).frames[0])
+
+
+# --------------------------------------------------------------------------- up-front check
+
+
+def _cfg(source: str, path: Path | str, n_frames: int = 3):
+    return load_config(None, [f"background.source={source}", f"background.path={path}", f"clip.n_frames={n_frames}"])
+
+
+def _one_line_error(fn, *args) -> str:
+    with pytest.raises(ConfigError) as info:
+        fn(*args)
+    text = str(info.value)
+    assert len(text.splitlines()) == 1, text
+    return text
+
+
+@pytest.mark.parametrize("source", ["folder", "ltd"])
+def test_dataset_constructor_rejects_a_missing_background_path(source, tmp_path):
+    from thermalsynth_torch.dataset import ThermalSynthDataset
+
+    missing = tmp_path / "no_such_dir"
+    # load_config has no business with the disk; the Dataset, in the parent, does.
+    cfg = _cfg(source, missing)
+    text = _one_line_error(ThermalSynthDataset, cfg)
+    assert text.startswith("background.path: ") and str(missing) in text and "no such folder" in text
+
+
+def test_dataset_constructor_rejects_a_folder_without_images(tmp_path):
+    from thermalsynth_torch.dataset import ThermalSynthDataset
+
+    (tmp_path / "notes.txt").write_text("x")
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / ".hidden.png").write_bytes(b"x")
+    text = _one_line_error(ThermalSynthDataset, _cfg("folder", tmp_path))
+    assert text.startswith("background.path: ") and str(tmp_path) in text
+    assert "holds no image files (.png, .jpg" in text
+
+
+def test_dataset_constructor_rejects_an_empty_ltd_cache(tmp_path):
+    from thermalsynth_torch.dataset import ThermalSynthDataset
+
+    text = _one_line_error(ThermalSynthDataset, _cfg("ltd", tmp_path))
+    assert text.startswith("background.path: ") and str(tmp_path) in text and "no clips cache" in text
+
+
+def test_check_source_sequence_length_and_first_image(tmp_path):
+    for k in range(2):
+        cv2.imwrite(str(tmp_path / f"f_{k}.png"), np.zeros((4, 4), np.uint8))
+    text = _one_line_error(check_source, _cfg("folder", tmp_path, n_frames=3))
+    assert "no image sequence has 3 frames (longest has 2)" in text
+    check_source(_cfg("folder", tmp_path, n_frames=2))
+    # Cheap: only the first image is decoded; a bad later frame fails when the
+    # source is built (in the worker), a bad first one fails up front.
+    (tmp_path / "f_1.png").write_bytes(b"junk")
+    check_source(_cfg("folder", tmp_path, n_frames=2))
+    with pytest.raises(ValueError, match=r"f_1\.png"):
+        ImageFolderSource(tmp_path, n_frames=2)
+    (tmp_path / "f_0.png").write_bytes(b"junk")
+    text = _one_line_error(check_source, _cfg("folder", tmp_path, n_frames=2))
+    assert text.startswith("background.path: ") and "f_0.png: not a readable image" in text
+
+
+def test_check_source_ltd_cache_windows(tmp_path):
+    clip = tmp_path / "ltd" / "20210214" / "clip_1_0100"
+    clip.mkdir(parents=True)
+    for j in range(5):
+        cv2.imwrite(str(clip / f"image_{j}.png"), scene(5 * j))
+    extract_backgrounds(tmp_path / "ltd", tmp_path / "cache", progress=False)
+    check_source(_cfg("ltd", tmp_path / "cache", n_frames=5))
+    text = _one_line_error(check_source, _cfg("ltd", tmp_path / "cache", n_frames=6))
+    assert "background.path: " in text and "no clip has 6 frames (longest has 5)" in text
+
+
+def test_procedural_source_needs_no_check():
+    check_source(load_config(None))  # nothing on disk to look at

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as dt
-import time
 from pathlib import Path
 
 import cv2
@@ -19,9 +18,10 @@ from thermalsynth_torch.backgrounds.procedural import (
     harbour_masks,
     procedural_harbour,
 )
+from thermalsynth_torch.camera import LTD_GROUND_POINTS, LTD_IMAGE_POINTS
 
 REAL_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "ltd"
-N_STATS = 48  # clips drawn for the statistics tests (~1 s)
+N_STATS = 48  # clips drawn for the statistics tests (~1 s); generation speed: benchmarks/procedural_vs_ltd.py
 
 
 @pytest.fixture(scope="module")
@@ -156,6 +156,17 @@ def test_geometry_is_frozen_and_scales() -> None:
     assert g.wall_width_at(216.0) == pytest.approx(25.0)
 
 
+def test_homography_maps_the_measured_points_to_the_quay_plane() -> None:
+    g = HarbourGeometry()
+    img = np.array(LTD_IMAGE_POINTS, np.float64)[:, None, :]
+    ground = cv2.perspectiveTransform(img, g.homography())[:, 0]
+    np.testing.assert_allclose(ground, LTD_GROUND_POINTS, atol=1e-3)
+    # Scaled to half size, half-size pixels land on the same metres.
+    half = g.scaled((144, 192))
+    np.testing.assert_allclose(cv2.perspectiveTransform(img / 2.0, half.homography())[:, 0], LTD_GROUND_POINTS,
+                               atol=1e-3)
+
+
 def test_masks_are_disjoint_and_placed() -> None:
     m = harbour_masks()
     assert set(m) == {"water", "quay", "far"}
@@ -172,7 +183,9 @@ def test_masks_are_disjoint_and_placed() -> None:
 # --------------------------------------------------------------------------- motion
 
 
-def test_waves_move_but_static_scene_only_changes_by_noise(clips: list[BackgroundClip], masks: dict[str, np.ndarray]) -> None:
+def test_waves_move_but_static_scene_only_changes_by_noise(
+    clips: list[BackgroundClip], masks: dict[str, np.ndarray]
+) -> None:
     water_diff, quay_diff = [], []
     for c in clips[:16]:
         d = np.abs(c.frames[1].astype(np.float32) - c.frames[0])
@@ -219,7 +232,9 @@ def test_grey_levels_close_to_real(clips: list[BackgroundClip], real_frames: np.
     assert abs(np.median(proc) - np.median(real_frames)) < 10.0
 
 
-def test_region_levels_close_to_real(clips: list[BackgroundClip], real_frames: np.ndarray, masks: dict[str, np.ndarray]) -> None:
+def test_region_levels_close_to_real(
+    clips: list[BackgroundClip], real_frames: np.ndarray, masks: dict[str, np.ndarray]
+) -> None:
     real_c = np.array([_contrast(f, masks) for f in real_frames])
     proc_c = np.array([_contrast(c.frames[0], masks) for c in clips])
     # Every real contrast lies inside the procedural spread, and the means agree.
@@ -243,21 +258,7 @@ def test_water_texture_strength_close_to_real(clips: list[BackgroundClip], real_
     assert proc.min() < 6.0 and proc.max() > 15.0  # calm and choppy clips both occur
 
 
-def test_generation_speed() -> None:
-    # Lenient (CI machines are shared); typical is ~13 ms per 3-frame clip.
-    src = ProceduralHarbourSource(n_clips=12, seed=0)
-    src.clip(0)
-    t = []
-    for i in range(12):
-        t0 = time.perf_counter()
-        src.clip(i)
-        t.append(time.perf_counter() - t0)
-    assert np.median(t) < 0.15
-
-
 def test_occlusion_mask_covers_the_drawn_pole_and_railing():
-    from thermalsynth_torch.backgrounds.procedural import ProceduralHarbourSource
-
     clip = ProceduralHarbourSource(n_clips=4).clip(2)
     occ = clip.occlusion
     assert occ is not None and occ.shape == clip.frames.shape[1:] and occ.dtype == bool

@@ -36,35 +36,31 @@ recorded in ``dataset.skipped`` instead and the item is left out: a bad image
 (classes), a bad frame (the stacks that contain it), a sequence with a bad
 interval or too few frames (the whole sequence), a labels row naming a
 missing sequence (the row).
+
+Which files are images or videos, their order and how a frame is decoded are
+the rules of :mod:`~thermalsynth_torch.imagefiles`, shared with the
+background readers.
 """
 from __future__ import annotations
 
 import collections
+import contextlib
 import csv
 import dataclasses
-import re
+from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Iterator, Sequence
 
 import cv2
 import numpy as np
-from PIL import Image, UnidentifiedImageError
+from PIL import Image
 
+from .imagefiles import VIDEO_EXTENSIONS, ImageFileError, list_images, mode_name, natural_key, read_grey, read_image
 from .warp import water_homography
 
-IMAGE_EXTS = frozenset({".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp", ".pgm", ".ppm", ".pnm"})
-VIDEO_EXTS = frozenset({".mp4", ".avi", ".mov", ".mkv"})
 CLASS_DIRS = {"no_fall": 0, "fall": 1}
 LABELS_FILE = "labels.csv"
 FORMATS = ("classes", "sequences")
 CHANNEL_ORDERS = ("rgb", "bgr")
-
-_MODE_NAMES = {
-    "RGBA": "4-channel RGBA", "LA": "2-channel grey+alpha", "P": "palette (1-channel indexed)",
-    "PA": "palette+alpha", "CMYK": "4-channel CMYK", "1": "1-bit", "I;16": "16-bit", "I;16B": "16-bit",
-    "I;16L": "16-bit", "I": "32-bit integer", "F": "32-bit float", "L": "1-channel greyscale",
-    "YCbCr": "YCbCr", "LAB": "LAB", "HSV": "HSV",
-}
 
 
 class DataError(ValueError):
@@ -92,41 +88,23 @@ class Sample:
 # --------------------------------------------------------------------------- files
 
 
-def natural_key(name: str) -> list:
-    """Sort key: digit runs compare as numbers (``f2`` before ``f10``)."""
-    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", name)]
-
-
-def list_images(folder: Path) -> tuple[list[Path], list[Path]]:
-    """Image files of ``folder`` in natural order, and the other entries
+def list_entries(folder: Path) -> tuple[list[Path], list[Path]]:
+    """Image files of ``folder`` in natural order
+    (:func:`~thermalsynth_torch.imagefiles.list_images`), and the other entries
     (hidden files, other extensions, subfolders), which are ignored."""
-    images, other = [], []
-    for p in sorted(folder.iterdir(), key=lambda q: natural_key(q.name)):
-        if p.is_file() and not p.name.startswith(".") and p.suffix.lower() in IMAGE_EXTS:
-            images.append(p)
-        else:
-            other.append(p)
-    return images, other
+    images = list_images(folder)
+    known = set(images)
+    return images, sorted((p for p in folder.iterdir() if p not in known), key=lambda q: natural_key(q.name))
 
 
-def read_image(path: Path) -> tuple[np.ndarray, str]:
-    """Decode an image fully: ``(array uint8, PIL mode)``.
-
-    Raises :class:`DataError` for an unreadable, truncated or non-8-bit file
-    (PIL's decoder, unlike ``cv2.imread``, reports a truncated JPEG).
-    """
+@contextlib.contextmanager
+def _data_errors() -> Iterator[None]:
+    """An unreadable image is bad input like any other: a :class:`DataError`
+    (what ``skip_bad`` records and evaluate reports)."""
     try:
-        with Image.open(path) as im:
-            im.load()
-            mode = im.mode
-            arr = np.asarray(im)
-    except UnidentifiedImageError:
-        raise DataError(f"{path}: not a readable image") from None
-    except (OSError, SyntaxError, ValueError) as e:
-        raise DataError(f"{path}: cannot decode image ({e})") from None
-    if arr.dtype != np.uint8:
-        raise DataError(f"{path}: {_MODE_NAMES.get(mode, mode)} image; expected 8-bit")
-    return arr, mode
+        yield
+    except ImageFileError as e:
+        raise DataError(str(e)) from None
 
 
 def read_stack_image(path: Path, channel_order: str = "rgb") -> np.ndarray:
@@ -134,9 +112,10 @@ def read_stack_image(path: Path, channel_order: str = "rgb") -> np.ndarray:
 
     ``rgb``: R, G, B = t, t+1, t+2; ``bgr``: B, G, R = t, t+1, t+2.
     """
-    arr, mode = read_image(path)
+    with _data_errors():
+        arr, mode = read_image(path)
     if mode != "RGB":
-        raise DataError(f"{path}: {_MODE_NAMES.get(mode, mode)} image; expected 3 channels (RGB), "
+        raise DataError(f"{path}: {mode_name(mode)} image; expected 3 channels (RGB), "
                         "one consecutive frame per channel")
     frames = np.ascontiguousarray(arr.transpose(2, 0, 1))
     return frames if channel_order == "rgb" else frames[::-1].copy()
@@ -151,17 +130,6 @@ def write_stack_image(path: Path, frames: np.ndarray, channel_order: str = "rgb"
     if channel_order == "bgr":
         f = f[::-1]
     Image.fromarray(np.ascontiguousarray(f.transpose(1, 2, 0)), mode="RGB").save(path)
-
-
-def read_frame(path: Path) -> np.ndarray:
-    """One grey frame ``(H, W)`` uint8 from an 8-bit grey or RGB image."""
-    arr, mode = read_image(path)
-    if mode == "L":
-        return arr
-    if mode == "RGB":
-        # PIL's luma weights sum to exactly 1, so grey stored as RGB comes back unchanged.
-        return np.asarray(Image.fromarray(arr, "RGB").convert("L"))
-    raise DataError(f"{path}: {_MODE_NAMES.get(mode, mode)} image; expected an 8-bit grey or RGB frame")
 
 
 def read_video(path: Path) -> list[np.ndarray]:
@@ -195,7 +163,7 @@ class FrameGeometry:
     homography: np.ndarray
 
     @classmethod
-    def from_config(cls, cfg) -> "FrameGeometry":
+    def from_config(cls, cfg) -> FrameGeometry:
         m = water_homography(cfg.warp.polygon, cfg.warp.height, cfg.warp.width)
         return cls((cfg.camera.height, cfg.camera.width), (cfg.warp.height, cfg.warp.width), m)
 
@@ -276,7 +244,7 @@ class ClassesFolder(_Folder):
             if p.name not in CLASS_DIRS:
                 self.ignored.append(str(p))
         for d in present:
-            images, other = list_images(self.root / d)
+            images, other = list_entries(self.root / d)
             self.ignored += [str(p) for p in other]
             if not images:
                 self._bad(DataError(f"{self.root / d}: folder holds no images"), self.root / d)
@@ -327,8 +295,8 @@ class SequencesFolder(_Folder):
             if p.name.startswith(".") or p == self.labels_path:
                 continue
             if p.is_dir():
-                name, frames = p.name, list_images(p)[0]
-            elif p.is_file() and p.suffix.lower() in VIDEO_EXTS:
+                name, frames = p.name, list_images(p)
+            elif p.is_file() and p.suffix.lower() in VIDEO_EXTENSIONS:
                 name, frames = p.stem, None
             else:
                 self.ignored.append(str(p))
@@ -436,14 +404,15 @@ class SequencesFolder(_Folder):
         frames = []
         for p in seq.frames:
             try:
-                frames.append(read_frame(p))
+                with _data_errors():
+                    frames.append(read_grey(p))
             except DataError as e:
                 self._bad(e, p)
                 frames.append(None)
         sizes = collections.Counter(f.shape for f in frames if f is not None)
         if len(sizes) > 1:
             common = sizes.most_common(1)[0][0]
-            for i, (p, f) in enumerate(zip(seq.frames, frames)):
+            for i, (p, f) in enumerate(zip(seq.frames, frames, strict=True)):
                 if f is not None and f.shape != common:
                     self._bad(DataError(f"{p}: frame size {f.shape[1]}x{f.shape[0]} differs from the "
                                         f"sequence's {common[1]}x{common[0]}"), p)

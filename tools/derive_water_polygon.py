@@ -18,13 +18,25 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-EDGE_POINTS = np.array([[100, 216], [68, 144], [47, 82], [128, 288]], dtype=np.float64)
+sys.path.insert(0, str(ROOT))
+
+from thermalsynth_torch.backgrounds.procedural import HarbourGeometry  # noqa: E402
+from thermalsynth_torch.camera import LTD_GROUND_POINTS, LTD_IMAGE_POINTS  # noqa: E402
+
+# The image points of the X = 0 (stone edge) ground correspondences, and the
+# two edge points read off the frames by eye (the procedural quay edge).
+EDGE_POINTS = np.array(
+    [p for p, (x_m, _) in zip(LTD_IMAGE_POINTS, LTD_GROUND_POINTS, strict=True) if x_m == 0.0]
+    + list(HarbourGeometry().quay_edge),
+    dtype=np.float64,
+)
 
 
 def fit_edge(points: np.ndarray) -> tuple[float, float]:
@@ -55,10 +67,7 @@ def derive(frames: list[np.ndarray]) -> dict:
 
 
 def overlay(frames, names, poly, out: Path) -> None:
-    import sys
-
-    sys.path.insert(0, str(ROOT))
-    from thermalsynth_torch.warp import water_warp_opencv
+    from thermalsynth_torch.warp import water_warp_opencv  # local: warp imports torch
 
     tiles = []
     for f, n in zip(frames, names):

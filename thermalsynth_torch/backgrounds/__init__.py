@@ -1,14 +1,15 @@
 """Background sources (paper section 3.1): LTD temporal medians, image folders,
 and the embedded procedural harbour.
 
-:func:`make_background_source` builds the source a config names. Modules are
-imported lazily so that importing the package stays cheap.
+:func:`make_background_source` builds the source a config names;
+:func:`check_source` checks, cheaply and in the parent process, that it can be
+built. Modules are imported lazily so that importing the package stays cheap.
 """
 from __future__ import annotations
 
 from .base import BackgroundClip, BackgroundSource
 
-__all__ = ["BackgroundClip", "BackgroundSource", "make_background_source"]
+__all__ = ["BackgroundClip", "BackgroundSource", "check_source", "make_background_source"]
 
 
 def make_background_source(cfg, n_frames: int | None = None, frame_size: tuple[int, int] | None = None):
@@ -33,3 +34,32 @@ def make_background_source(cfg, n_frames: int | None = None, frame_size: tuple[i
 
         return LTDBackgroundSource(bg.path, n_frames=n_frames)
     raise ValueError(f"background.source: unknown source {bg.source!r}")
+
+
+def check_source(cfg) -> None:
+    """Fail now, in one line, where :func:`make_background_source` would fail
+    later inside a loader worker: ``background.path`` is not a folder, holds no
+    image files (``folder``; or no sequence of ``clip.n_frames`` of them, or its
+    first image does not decode), or holds no clips cache (``ltd``; or no clip
+    of ``clip.n_frames`` frames).
+
+    Cheap: lists file names and reads at most one file (the first image, or the
+    cache's ``index.json``); a bad frame further on still fails at its sample.
+
+    Raises:
+        ConfigError: ``"background.path: <path>: <what was expected>"``.
+    """
+    from ..config import ConfigError  # local: config imports torch
+
+    bg = cfg.background
+    try:
+        if bg.source == "folder":
+            from .folder import check_image_folder
+
+            check_image_folder(bg.path, cfg.clip.n_frames)
+        elif bg.source == "ltd":
+            from .ltd import LTDBackgroundSource
+
+            LTDBackgroundSource(bg.path, n_frames=cfg.clip.n_frames)  # reads index.json only
+    except (OSError, ValueError) as e:
+        raise ConfigError(f"background.path: {str(e).strip()}") from None

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from .ltd import extract_backgrounds, load_index
 
@@ -25,7 +25,8 @@ def _parser() -> argparse.ArgumentParser:
     ex = sub.add_parser("extract", help="sample LTD clips at 1 FPS, median the harbour area, cache as .npz")
     ex.add_argument("--root", required=True, type=Path, help="LTD folder (day folders YYYYMMDD, or 'Video Clips/')")
     ex.add_argument("--cache", required=True, type=Path, help="output cache folder (created; resumable)")
-    ex.add_argument("--mask", type=Path, default=None, help="harbour mask image, white = apply the median (default: whole frame)")
+    ex.add_argument("--mask", type=Path, default=None,
+                    help="harbour mask image, white = apply the median (default: whole frame)")
     ex.add_argument("--fps", type=float, default=1.0, help="sampling rate of videos in frames per second (default 1)")
     ex.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -50,7 +51,8 @@ def _cmd_extract(args: argparse.Namespace) -> int:
     if args.cache.exists() and not args.cache.is_dir():
         return _fail(f"--cache {args.cache} exists and is not a folder")
     try:
-        summary = extract_backgrounds(args.root, args.cache, mask=args.mask, fps=args.fps, progress=not args.no_progress)
+        summary = extract_backgrounds(args.root, args.cache, mask=args.mask, fps=args.fps,
+                                      progress=not args.no_progress)
     except (FileNotFoundError, ValueError) as e:
         return _fail(str(e))
     print(summary)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as _dt
-from typing import Iterator, Protocol, Sequence
+from typing import Protocol
 
 import numpy as np
 
@@ -75,9 +75,3 @@ def consecutive_windows(n_total: int, n_frames: int) -> list[int]:
     if n_frames < 1:
         raise ValueError(f"n_frames must be >= 1, got {n_frames}")
     return list(range(0, max(n_total - n_frames + 1, 0)))
-
-
-def iter_windows(frames: Sequence[np.ndarray], n_frames: int) -> Iterator[np.ndarray]:
-    """Yield stacked ``(n_frames, H, W)`` windows of consecutive frames."""
-    for s in consecutive_windows(len(frames), n_frames):
-        yield np.stack(frames[s : s + n_frames])

@@ -9,36 +9,75 @@ holds images is one *sequence*: its images in natural file-name order
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import cv2
 import numpy as np
 
+from ..imagefiles import IMAGE_EXTENSIONS, list_images, natural_key, read_grey
 from .base import BackgroundClip, consecutive_windows
-from .median import IMAGE_EXTENSIONS, list_images, natural_key, read_grey_image
 
-__all__ = ["ImageFolderSource"]
+__all__ = ["ImageFolderSource", "ResizedFramesWarning", "image_sequences", "check_image_folder"]
 
 
-def _sequence_folders(root: Path) -> list[Path]:
-    """``root`` and its subfolders (hidden ones skipped), depth first, natural order."""
-    folders = []
+class ResizedFramesWarning(UserWarning):
+    """Warned once per :class:`ImageFolderSource` whose frames are resized."""
+
+
+def image_sequences(root: str | os.PathLike, n_frames: int) -> list[tuple[Path, list[Path]]]:
+    """The sequences under ``root`` without reading a frame: ``(folder, its
+    image files in natural order)`` for ``root`` and every subfolder (hidden
+    ones skipped, depth first, natural order) that directly holds images.
+
+    Raises:
+        FileNotFoundError: ``root`` is not a folder.
+        ValueError: no image files, or no sequence of ``n_frames`` frames
+            (>= 1).
+    """
+    root = Path(root)
+    if not root.is_dir():
+        raise FileNotFoundError(f"{root}: no such folder (expected a folder of images)")
+    if n_frames < 1:
+        raise ValueError(f"n_frames must be >= 1, got {n_frames}")
+    sequences = []
     for dirpath, dirnames, _ in os.walk(root):
         # Sorting in place makes os.walk descend in natural order too.
         dirnames[:] = sorted((d for d in dirnames if not d.startswith(".")), key=natural_key)
-        folders.append(Path(dirpath))
-    return folders
+        files = list_images(dirpath)
+        if files:
+            sequences.append((Path(dirpath), files))
+    if not sequences:
+        raise ValueError(f"{root}: holds no image files ({', '.join(IMAGE_EXTENSIONS)}), nor do its subfolders")
+    longest = max(len(files) for _, files in sequences)
+    if longest < n_frames:
+        raise ValueError(
+            f"{root}: no image sequence has {n_frames} frames (longest has {longest}); "
+            "subfolders are separate sequences"
+        )
+    return sequences
+
+
+def check_image_folder(root: str | os.PathLike, n_frames: int) -> None:
+    """What :class:`ImageFolderSource` would refuse, found cheaply: the
+    checks of :func:`image_sequences` plus decoding the first image (not
+    every frame). Raises ``FileNotFoundError`` or ``ValueError`` naming the
+    folder or file."""
+    read_grey(image_sequences(root, n_frames)[0][1][0])
 
 
 class ImageFolderSource:
     """Windows of consecutive greyscale frames read from a folder of images.
 
     Args:
-        root: folder of 8-bit greyscale or colour images (png, jpg, jpeg, bmp,
-            tif); colour is converted with ``cv2.COLOR_BGR2GRAY``.
+        root: folder of 8-bit grey or RGB images (any of
+            :data:`~thermalsynth_torch.imagefiles.IMAGE_EXTENSIONS`, read by
+            :func:`~thermalsynth_torch.imagefiles.read_grey`).
         n_frames: window length (frames per clip), >= 1.
-        frame_size: ``(H, W)`` to resize every frame to (``cv2.INTER_AREA``);
-            ``None`` requires all frames to share one size.
+        frame_size: ``(H, W)`` to resize every frame to (``cv2.INTER_AREA``),
+            with one :class:`ResizedFramesWarning` naming the first resized
+            file, its size and the target size; ``None`` requires all frames
+            to share one size.
 
     All frames are decoded once, at construction, and kept in memory as
     ``uint8`` (about H * W bytes per frame, 110 kB at 384x288).
@@ -48,46 +87,38 @@ class ImageFolderSource:
         ValueError: no images, no sequence with ``n_frames`` frames, frames of
             different sizes (naming the first mismatching file), or a
             non-8-bit / unreadable image (naming the file; the
-            ``UnreadableClipError`` raised is a ``ValueError``).
+            :class:`~thermalsynth_torch.imagefiles.ImageFileError` raised is a
+            ``ValueError``).
     """
 
     def __init__(
         self, root: str | os.PathLike, n_frames: int = 3, frame_size: tuple[int, int] | None = None
     ) -> None:
         self.root = Path(root)
-        if not self.root.is_dir():
-            raise FileNotFoundError(f"background image folder not found: {self.root}")
-        if n_frames < 1:
-            raise ValueError(f"n_frames must be >= 1, got {n_frames}")
         if frame_size is not None and (len(frame_size) != 2 or min(frame_size) < 1):
             raise ValueError(f"frame_size must be (H, W) with positive sizes, got {frame_size!r}")
         self.n_frames = int(n_frames)
         self._target = None if frame_size is None else (int(frame_size[0]), int(frame_size[1]))
         self._reference: tuple[Path, tuple[int, int]] | None = None
+        self._resized: list[tuple[Path, tuple[int, int]]] = []
 
-        self.sequence_names: list[str] = []
-        self._sequences: list[np.ndarray] = []
-        self._stems: list[list[str]] = []
-        for folder in _sequence_folders(self.root):
-            files = list_images(folder)
-            if files:
-                self.sequence_names.append(self._sequence_name(folder))
-                self._sequences.append(np.stack([self._read(f) for f in files]))
-                self._stems.append([f.stem for f in files])
-        if not self._sequences:
-            raise ValueError(
-                f"no images ({', '.join(IMAGE_EXTENSIONS)}) in {self.root} or its subfolders"
-            )
+        sequences = image_sequences(self.root, n_frames)
+        self.sequence_names = [self._sequence_name(folder) for folder, _ in sequences]
+        self._sequences = [np.stack([self._read(f) for f in files]) for _, files in sequences]
+        self._stems = [[f.stem for f in files] for _, files in sequences]
         self._windows = [
             (s, start)
             for s, seq in enumerate(self._sequences)
             for start in consecutive_windows(len(seq), self.n_frames)
         ]
-        if not self._windows:
-            longest = max(len(s) for s in self._sequences)
-            raise ValueError(
-                f"no image sequence in {self.root} has {self.n_frames} frames "
-                f"(longest has {longest}); subfolders are separate sequences"
+        if self._resized:
+            (path, (h, w)), (th, tw) = self._resized[0], self._target
+            n, total = len(self._resized), sum(len(s) for s in self._sequences)
+            warnings.warn(
+                f"{path} is {w}x{h} (W x H), resized to {tw}x{th}; "
+                f"{n} of {total} frames in {self.root} are resized",
+                ResizedFramesWarning,
+                stacklevel=2,
             )
         self.frame_size: tuple[int, int] = self._sequences[0].shape[1:]  # type: ignore[assignment]
 
@@ -96,9 +127,10 @@ class ImageFolderSource:
         return self.root.name if rel == "." else rel
 
     def _read(self, path: Path) -> np.ndarray:
-        img = read_grey_image(path)
+        img = read_grey(path)
         if self._target is not None:
             if img.shape != self._target:
+                self._resized.append((path, img.shape))
                 h, w = self._target
                 img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
             return img
@@ -123,7 +155,8 @@ class ImageFolderSource:
         n = self.n_frames if n_frames is None else int(n_frames)
         if not 1 <= n <= self.n_frames:
             raise ValueError(
-                f"n_frames must be in [1, {self.n_frames}] for this source (built with n_frames={self.n_frames}), got {n}"
+                f"n_frames must be in [1, {self.n_frames}] for this source "
+                f"(built with n_frames={self.n_frames}), got {n}"
             )
         if not 0 <= index < len(self._windows):
             raise IndexError(f"background window {index} out of range [0, {len(self._windows)})")

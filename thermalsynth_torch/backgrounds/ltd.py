@@ -9,7 +9,7 @@ once, resumably, into a cache folder of one compressed ``.npz`` per clip, and
 Accepted layouts (``root`` may also hold a ``Video Clips/`` top folder, the
 dataset's own name, with the day folders inside)::
 
-    <root>/<YYYYMMDD>/clip_<n>_<HHMM>.mp4      (.avi, .mkv too)
+    <root>/<YYYYMMDD>/clip_<n>_<HHMM>.mp4      (.avi, .mkv, .mov too)
     <root>/<YYYYMMDD>/clip_<n>_<HHMM>/          folder of frames, already 1 FPS
     <root>/metadata.csv  or  <root>/../metadata.csv   (optional weather data)
 
@@ -31,19 +31,20 @@ import re
 import tempfile
 import warnings
 import zipfile
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import cv2
 import numpy as np
 from tqdm import tqdm
 
+from ..imagefiles import VIDEO_EXTENSIONS, natural_key
 from .base import BackgroundClip
 from .median import (
     UnreadableClipError,
     load_harbour_mask,
     median_background,
-    natural_key,
     read_frame_folder,
     sample_video_1fps,
     stack_frames,
@@ -64,7 +65,6 @@ __all__ = [
     "LTDBackgroundSource",
 ]
 
-VIDEO_EXTENSIONS: tuple[str, ...] = (".mp4", ".avi", ".mkv")
 #: Frame rate of the frame-folder release (clips shipped already sampled at 1 FPS).
 FOLDER_FPS = 1.0
 DATASET_TOP_FOLDER = "Video Clips"
@@ -151,7 +151,8 @@ def discover_ltd_clips(root: str | os.PathLike) -> list[LTDClip]:
 
     Sorted by start time, then clip number.  When the same clip exists twice
     (video and frame folder, or two containers), the frame folder wins (it is
-    already sampled), then ``.mp4`` before ``.avi`` before ``.mkv``.
+    already sampled), then the order of
+    :data:`~thermalsynth_torch.imagefiles.VIDEO_EXTENSIONS` (``.mp4`` first).
     """
     root = Path(root)
     found: dict[str, LTDClip] = {}
@@ -290,7 +291,7 @@ def _parse_metadata_row(
     csv_path: Path, line: int, header: list[str], names: list[str], keys: list[str], fields: list[str]
 ) -> dict[str, Any]:
     row: dict[str, Any] = {"line": line}
-    for column, name, key, cell in zip(header, names, keys, fields):
+    for column, name, key, cell in zip(header, names, keys, fields, strict=True):
         column = column.replace("\ufeff", "").strip()
         if key in ("folder_name", "clip_name"):
             value: Any = cell.strip()
@@ -597,10 +598,12 @@ def load_index(cache_dir: str | os.PathLike) -> dict[str, Any]:
     """Read ``cache_dir/index.json``; clear errors when it is missing or empty."""
     cache_dir = Path(cache_dir)
     if not cache_dir.is_dir():
-        raise FileNotFoundError(f"background cache folder not found: {cache_dir}; {_run_extract_hint(cache_dir)}")
+        raise FileNotFoundError(
+            f"{cache_dir}: no such folder (expected a background clips cache); {_run_extract_hint(cache_dir)}"
+        )
     path = cache_dir / INDEX_NAME
     if not path.is_file():
-        raise FileNotFoundError(f"no {INDEX_NAME} in background cache {cache_dir}; {_run_extract_hint(cache_dir)}")
+        raise FileNotFoundError(f"{cache_dir}: no clips cache (no {INDEX_NAME}); {_run_extract_hint(cache_dir)}")
     try:
         index = json.loads(path.read_text(encoding="utf-8"))
     except json.JSONDecodeError as e:
@@ -662,11 +665,6 @@ class LTDBackgroundSource:
     def __len__(self) -> int:
         return int(self._offsets[-1])
 
-    def locate(self, index: int) -> tuple[str, int]:
-        """``(clip id, start frame)`` of window ``index``."""
-        k, start = self._locate(index)
-        return self._entries[k]["clip_id"], start
-
     def _locate(self, index: int) -> tuple[int, int]:
         if not 0 <= index < len(self):
             raise IndexError(f"background window {index} out of range [0, {len(self)})")
@@ -680,7 +678,9 @@ class LTDBackgroundSource:
         e = self._entries[k]
         path = self.cache_dir / e["file"]
         if not path.is_file():
-            raise FileNotFoundError(f"cache file {path} listed in {INDEX_NAME} is missing; {_run_extract_hint(self.cache_dir)} again")
+            raise FileNotFoundError(
+                f"cache file {path} listed in {INDEX_NAME} is missing; {_run_extract_hint(self.cache_dir)} again"
+            )
         with np.load(path, allow_pickle=False) as z:
             frames = z["frames"]
         expected = (e["n_frames"], *self.frame_size)
@@ -702,7 +702,8 @@ class LTDBackgroundSource:
         n = self.n_frames if n_frames is None else int(n_frames)
         if not 1 <= n <= self.n_frames:
             raise ValueError(
-                f"n_frames must be in [1, {self.n_frames}] for this source (built with n_frames={self.n_frames}), got {n}"
+                f"n_frames must be in [1, {self.n_frames}] for this source "
+                f"(built with n_frames={self.n_frames}), got {n}"
             )
         k, start = self._locate(index)
         e = self._entries[k]

@@ -18,32 +18,26 @@ from __future__ import annotations
 
 import math
 import os
-import re
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import cv2
 import numpy as np
 
+from ..imagefiles import IMAGE_EXTENSIONS, ImageFileError, list_images, read_grey
+
 __all__ = [
-    "IMAGE_EXTENSIONS",
     "UnreadableClipError",
     "UnreadableClipWarning",
     "lower_median",
     "median_background",
-    "natural_key",
-    "list_images",
-    "read_grey_image",
     "read_frame_folder",
     "sample_video_1fps",
     "load_harbour_mask",
     "warn_unreadable",
     "stack_frames",
 ]
-
-#: File name endings (lower case) treated as frames in folders of frames.
-IMAGE_EXTENSIONS: tuple[str, ...] = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
 
 class UnreadableClipError(ValueError):
@@ -114,57 +108,16 @@ def median_background(frames: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return out
 
 
-# --------------------------------------------------------------------------- images
-
-_DIGITS = re.compile(r"(\d+)")
-
-
-def natural_key(name: str) -> list:
-    """Sort key ordering ``img_2`` before ``img_10`` (numbers compared as numbers)."""
-    return [(0, int(t), "") if t.isdigit() else (1, 0, t.lower()) for t in _DIGITS.split(name) if t]
-
-
-def list_images(folder: str | os.PathLike) -> list[Path]:
-    """Image files (``IMAGE_EXTENSIONS``, any case) directly in ``folder``, natural order."""
-    folder = Path(folder)
-    files = [p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_EXTENSIONS]
-    return sorted(files, key=lambda p: natural_key(p.name))
-
-
-def read_grey_image(path: str | os.PathLike) -> np.ndarray:
-    """Read one 8-bit image as ``uint8`` ``(H, W)`` greyscale.
-
-    Colour images are converted with ``cv2.COLOR_BGR2GRAY`` (OpenCV decodes to
-    BGR).  Raises :class:`UnreadableClipError` naming the file when it cannot be
-    decoded or is not 8-bit (e.g. a 16-bit radiometric PNG/TIFF).
-    """
-    path = Path(path)
-    try:
-        data = np.fromfile(path, dtype=np.uint8)
-    except OSError as e:
-        raise UnreadableClipError(path, f"cannot open file ({e.strerror or e})") from e
-    # imdecode instead of imread: works with any path encoding and never
-    # silently returns a different file.
-    img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    if img is None:
-        raise UnreadableClipError(path, "not a decodable image (empty or corrupt file)")
-    if img.dtype != np.uint8:
-        raise UnreadableClipError(path, f"expected an 8-bit image, got {img.dtype} pixels")
-    if img.ndim == 3 and img.shape[2] == 1:
-        img = img[:, :, 0]
-    if img.ndim == 3:
-        code = {3: cv2.COLOR_BGR2GRAY, 4: cv2.COLOR_BGRA2GRAY}.get(img.shape[2])
-        if code is None:
-            raise UnreadableClipError(path, f"unsupported number of channels {img.shape[2]} (expected 1, 3 or 4)")
-        img = cv2.cvtColor(img, code)
-    return np.ascontiguousarray(img)
+# --------------------------------------------------------------------------- frame folders
 
 
 def read_frame_folder(folder: str | os.PathLike) -> list[np.ndarray]:
     """Read a folder of frames (one clip already sampled, e.g. at 1 FPS).
 
-    Images directly in ``folder`` are read in natural file-name order (the frame
-    number in the name), as ``uint8`` ``(H, W)`` greyscale.  Raises
+    Images directly in ``folder`` (:func:`~thermalsynth_torch.imagefiles.list_images`)
+    are read in natural file-name order (the frame number in the name), as
+    ``uint8`` ``(H, W)`` greyscale
+    (:func:`~thermalsynth_torch.imagefiles.read_grey`).  Raises
     :class:`UnreadableClipError` for a missing/empty folder, an unreadable image
     or images of different sizes.
     """
@@ -176,7 +129,10 @@ def read_frame_folder(folder: str | os.PathLike) -> list[np.ndarray]:
         raise UnreadableClipError(folder, f"no image files ({', '.join(IMAGE_EXTENSIONS)}) in the folder")
     frames = []
     for f in files:
-        img = read_grey_image(f)
+        try:
+            img = read_grey(f)
+        except ImageFileError as e:
+            raise UnreadableClipError(e.path, e.reason) from None
         if frames and img.shape != frames[0].shape:
             raise UnreadableClipError(
                 f, f"frame size {img.shape} (H, W) differs from {frames[0].shape} of {files[0].name}"
@@ -231,7 +187,9 @@ def sample_video_1fps(path: str | os.PathLike, fps_out: float = 1.0) -> list[np.
             raise UnreadableClipError(path, "cv2.VideoCapture cannot open it (corrupt file or unsupported codec)")
         fps = float(cap.get(cv2.CAP_PROP_FPS))
         if not (fps > 0 and math.isfinite(fps)):
-            raise UnreadableClipError(path, f"unknown frame rate (CAP_PROP_FPS = {fps}); cannot sample at {fps_out} FPS")
+            raise UnreadableClipError(
+                path, f"unknown frame rate (CAP_PROP_FPS = {fps}); cannot sample at {fps_out} FPS"
+            )
         frames: list[np.ndarray] = []
         index = 0
         j = 0
@@ -264,8 +222,9 @@ def load_harbour_mask(path: str | os.PathLike | None, frame_size: tuple[int, int
     """Read the harbour mask: white (> 127) = apply the median, black = keep.
 
     Args:
-        path: mask image (any 8-bit format cv2 reads), or ``None`` for the whole
-            frame.
+        path: mask image (8-bit grey or RGB, any of
+            :data:`~thermalsynth_torch.imagefiles.IMAGE_EXTENSIONS`), or
+            ``None`` for the whole frame.
         frame_size: ``(H, W)`` of the frames the mask is for; ``None`` skips the
             size check (only allowed with a ``path``).
 
@@ -280,8 +239,8 @@ def load_harbour_mask(path: str | os.PathLike | None, frame_size: tuple[int, int
     if not path.is_file():
         raise FileNotFoundError(f"harbour mask file not found: {path}")
     try:
-        grey = read_grey_image(path)
-    except UnreadableClipError as e:
+        grey = read_grey(path)
+    except ImageFileError as e:
         raise ValueError(f"harbour mask {path}: {e.reason}") from e
     if frame_size is not None and grey.shape != tuple(frame_size):
         h, w = grey.shape
