@@ -7,6 +7,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from thermalsynth_torch import motion as M
+from thermalsynth_torch.motion.pose import rot_xy
 from thermalsynth_torch.motion import (
     FALL_KINDS, IN_WATER_KINDS, JOINTS, KEYPOINTS, MOTION_KINDS, MOTION_LABELS, NO_FALL_KINDS,
     SIT_EDGE_HANGING_KEYPOINTS, MotionParams, com_world, has_left_quay, keypoints_world, min_body_z,
@@ -47,7 +48,7 @@ def test_every_kind_samples_finite_rigid_clips(kind):
         h, drop = HEIGHTS[seed % 4], DROPS[seed // 3 % 4]
         n = (1, 3, 7)[seed % 3]
         c = _clip(kind, seed, h, drop, n=n)
-        assert c.kind == kind and c.label == MOTION_LABELS[kind]
+        assert c.kind == kind
         assert c.n_frames == n and c.times_s.shape == (n,) and c.body_to_world.shape == (n, 4, 4)
         assert np.allclose(c.times_s, 0.04 * np.arange(n))
         _assert_rigid(c.body_to_world)
@@ -71,8 +72,11 @@ def test_any_seed_height_and_drop_gives_a_rigid_clip(kind, seed, height, drop, n
 
 
 def test_labels_and_kind_groups():
-    assert set(FALL_KINDS) | set(NO_FALL_KINDS) | set(IN_WATER_KINDS) == set(MOTION_KINDS)
-    assert len(MOTION_KINDS) == len(set(MOTION_KINDS)) == 13
+    assert FALL_KINDS == ("trip_topple", "slip_backwards", "jump_feet_first", "dive_head_first", "stumble_sideways")
+    assert NO_FALL_KINDS == ("empty", "walk", "run", "stand", "sit_edge", "lean_over", "walk_near_edge")
+    assert IN_WATER_KINDS == ("swim",)
+    assert MOTION_KINDS == FALL_KINDS + NO_FALL_KINDS + IN_WATER_KINDS and len(set(MOTION_KINDS)) == 13
+    assert set(M.BUILDERS) == set(MOTION_KINDS)
     assert {MOTION_LABELS[k] for k in FALL_KINDS} == {1}
     assert {MOTION_LABELS[k] for k in NO_FALL_KINDS} == {0}
     assert MOTION_LABELS["swim"] == 2 and M.LABEL_NAMES[2] == "in_water"
@@ -104,10 +108,14 @@ def test_fall_crosses_the_edge_and_ends_floating(kind, seed, height, drop):
     c = _clip(kind, seed, height, drop, n=150, dt=0.04, phase="full")  # 6 s from before the onset
     com = com_world(c)
     assert com[0, 0] > 0.0 and com[0, 2] > 0.0  # starts on the quay
-    assert has_left_quay(c)
+    # beyond the edge AND below the quay level in the same frame, from some frame after the
+    # feet leave the quay on: once off, the body never comes back over the quay
     off = (com[:, 0] < 0) & (com[:, 2] < 0)
+    assert off.any() and has_left_quay(c)
     first = int(np.argmax(off))
     assert c.times_s[first] >= c.events["t_leave_quay"] - 1e-9
+    assert off[first:].all()
+    assert np.array_equal(M.off_quay(c), off)
     # after the splash: deep water, away from the wall, head out, not sinking or flying off
     assert com[-1, 0] < -0.2
     assert -drop - 0.45 * height < com[-1, 2] < -drop - 0.15 * height
@@ -325,7 +333,7 @@ def test_lean_over_bends_over_the_water():
 
 def test_empty_has_no_person():
     c = _clip("empty", 0, n=3)
-    assert not c.person_present and c.label == 0 and not has_left_quay(c)
+    assert not c.person_present and MOTION_LABELS[c.kind] == 0 and not has_left_quay(c)
     assert np.array_equal(c.body_to_world, np.broadcast_to(np.eye(4), (3, 4, 4)))
 
 
@@ -334,7 +342,7 @@ def test_swim_is_in_the_water_with_the_head_out():
         drop = DROPS[seed % 4]
         c = _clip("swim", seed, HEIGHTS[seed % 4], drop, n=20, dt=0.1)
         kp = keypoints_world(c)
-        assert c.label == 2 and has_left_quay(c)
+        assert MOTION_LABELS[c.kind] == 2 and has_left_quay(c)
         assert np.all(com_world(c)[:, 2] < -drop)
         assert np.all(kp[:, KI["head_top"], 2] > -drop)
         assert np.all(kp[..., 0] < 0)
@@ -348,7 +356,7 @@ def _placed(com_positions, height=1.75, drop=2.0, batter=0.0):
     com = np.asarray(com_positions, dtype=np.float64)
     m = np.broadcast_to(np.eye(4), (len(com), 4, 4)).copy()
     m[:, :3, 3] = com - [0.0, 0.0, 0.55 * height]
-    return M.MotionClip("stand", 0, np.arange(len(com)) * 0.04, m, [M.rest_pose()] * len(com), {}, height, 0.04,
+    return M.MotionClip("stand", np.arange(len(com)) * 0.04, m, [M.rest_pose()] * len(com), {}, height, 0.04,
                         drop, batter)
 
 
@@ -461,7 +469,7 @@ def test_rotation_helpers():
     a, b = (0.3, -0.2, 0.5), (0.0, 1.1, -0.4)
     assert np.allclose(M.rotvec_to_matrix(M.compose(a, b)), M.rotvec_to_matrix(a) @ M.rotvec_to_matrix(b))
     for ax, ay in rng.uniform(-3.1, 3.1, (100, 2)):
-        assert np.allclose(M.rotvec_to_matrix(M._rot_xy(ax, ay)),
+        assert np.allclose(M.rotvec_to_matrix(rot_xy(ax, ay)),
                            M.rotvec_to_matrix((ax, 0, 0)) @ M.rotvec_to_matrix((0, ay, 0)), atol=1e-9)
     assert M.yaw_facing((0, 1)) == 0.0
     r = M.rotvec_to_matrix((0, 0, M.yaw_facing((-1, 0))))
@@ -535,3 +543,95 @@ def test_frame_interval_range_draws_the_spacing():
         dts.append(c.frame_interval_s)
     assert np.ptp(dts) > 0.05
     assert sample_motion("walk", np.random.default_rng(0)).frame_interval_s == MotionParams().frame_interval_s
+
+
+# --------------------------------------------------------------------------- configuration and builders
+
+
+def test_from_config_reaches_the_motion():
+    from thermalsynth_torch.config import load_config
+
+    cfg = load_config(None)
+    p = MotionParams.from_config(cfg.motion, cfg.scene)
+    assert p.drop_m == cfg.scene.drop_m and p.wall_batter_m == cfg.scene.wall_batter_m
+    assert p.quay_y_range == tuple(cfg.scene.quay_y_range) and p.frame_interval_s == cfg.motion.frame_interval_s
+    # the defaults of both trees agree, so the default config gives the default parameters
+    assert MotionParams.from_config(cfg.motion) == MotionParams()
+    assert MotionParams.from_config(cfg.motion, fall_phase_weights=(0.0, 1.0, 0.0)).fall_phase_weights == (0, 1, 0)
+    cfg = load_config(None, ["motion.walk_speed_range_m_s=[0.5, 0.5]", "motion.dive_entry_pitch_range_deg=[120, 120]",
+                             "motion.float_depth_range=[0.4, 0.4]", "motion.jump_entry_pitch_range_deg=[-5, -5]",
+                             "scene.drop_m=1.8"])
+    p = MotionParams.from_config(cfg.motion, cfg.scene)
+    assert p.drop_m == 1.8 and p.walk_speed_range_m_s == (0.5, 0.5)
+    walk = sample_motion("walk", np.random.default_rng(0), p, 3)
+    assert walk.info["speed_m_s"] == 0.5 and walk.drop_m == 1.8
+    dive = sample_motion("dive_head_first", np.random.default_rng(0), p, 3)
+    assert dive.info["entry_pitch_rad"] == pytest.approx(math.radians(120.0))
+    jump = sample_motion("jump_feet_first", np.random.default_rng(0), p, 3)
+    assert jump.info["entry_pitch_rad"] == pytest.approx(math.radians(-5.0))
+    # floating: the COM settles 0.4 H under the surface (plus a bob of at most 0.025 H)
+    c = sample_motion("trip_topple", np.random.default_rng(3), p, 200, phase="full")
+    assert com_world(c)[-1, 2] == pytest.approx(-1.8 - 0.4 * 1.75, abs=0.03 * 1.75)
+
+
+def test_config_ranges_are_checked_like_the_params():
+    from thermalsynth_torch.config import ConfigError, load_config
+
+    with pytest.raises(ConfigError, match="walk_speed_range_m_s"):
+        load_config(None, ["motion.walk_speed_range_m_s=[1.8, 1.0]"])
+    with pytest.raises(ConfigError, match="float_depth_range"):
+        load_config(None, ["motion.float_depth_range=[0.2, 0.9]"])
+    # every range the configuration passes on has the bounds MotionParams checks
+    import dataclasses
+
+    from thermalsynth_torch.config import MotionConfig
+
+    shared = [f for f in dataclasses.fields(MotionConfig) if f.name in M.params.SPAN_BOUNDS]
+    assert len(shared) >= 8
+    for f in shared:
+        assert (f.metadata["ge"], f.metadata["le"]) == M.params.SPAN_BOUNDS[f.name], f.name
+
+
+@pytest.mark.parametrize("kind", MOTION_KINDS)
+def test_builder_sample_draws_and_state_evaluates(kind):
+    p, h, span = MotionParams(wall_batter_m=0.3), 1.6, 0.08
+    a = M.BUILDERS[kind](np.random.default_rng(5), p, h, span)
+    rng = np.random.default_rng(5)
+    b = M.BUILDERS[kind](rng, p, h, span)
+    after = rng.bit_generator.state
+    # same seed -> the same parameters (compared through what they evaluate to)
+    assert a.events == b.events and a.info == b.info and a.person_present == b.person_present
+    times = np.array([-0.3, 0.0, 0.04, 0.5, 1.0, 2.5])
+    ma, qa = a.states(times)
+    mb, qb = b.states(times)
+    assert np.array_equal(ma, mb) and np.array_equal(qa, qb)
+    assert ma.shape == (6, 4, 4) and qa.shape == (6, len(JOINTS), 3)
+    assert np.all(np.isfinite(ma)) and np.all(np.isfinite(qa))
+    # state draws nothing and does not depend on the order of the times
+    assert rng.bit_generator.state == after
+    mr, qr = a.states(times[::-1])
+    assert np.array_equal(mr[::-1], ma) and np.array_equal(qr[::-1], qa)
+    r, o, q = a.state(0.04)
+    assert np.array_equal(r, ma[2, :3, :3]) and np.array_equal(o, ma[2, :3, 3]) and np.array_equal(q, qa[2])
+
+
+def test_builder_dataclasses_are_frozen():
+    import dataclasses
+
+    walk = M.BUILDERS["walk"](np.random.default_rng(0), MotionParams(), 1.75, 0.08)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        walk.speed = 3.0
+    fall = M.BUILDERS["trip_topple"](np.random.default_rng(0), MotionParams(), 1.75, 0.08)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fall.t_leave = 0.0
+    assert fall.events["t_leave_quay"] == fall.t_leave
+
+
+def test_doctests():
+    import doctest
+
+    from thermalsynth_torch.motion import pose, skeleton
+
+    for mod in (pose, skeleton):
+        result = doctest.testmod(mod)
+        assert result.attempted > 0 and result.failed == 0, mod.__name__

@@ -169,6 +169,31 @@ class MotionConfig:
                             "stumble_sideways"), names=True, doc="fall motions to sample")
     no_fall_kinds: tuple = _f(("walk", "run", "stand", "sit_edge", "lean_over", "walk_near_edge"), names=True,
                               doc="no-fall motions with a person")
+    # Ranges (the same names, units and bounds as motion.MotionParams, which copies them:
+    # MotionParams.from_config)
+    walk_speed_range_m_s: tuple = _f((1.0, 1.8), range=True, ge=0.1, le=3.0,
+                                     doc="[min, max] walking speed (walk, walk_near_edge, trips, stumbles), m/s")
+    run_speed_range_m_s: tuple = _f((2.5, 5.0), range=True, ge=1.5, le=10.0, doc="[min, max] running speed, m/s")
+    walk_cadence_range_steps_s: tuple = _f((1.8, 2.0), range=True, ge=0.5, le=4.0,
+                                           doc="walking cadence at the slowest and fastest walking speed, steps/s "
+                                               "(x sqrt(1.75 m / height))")
+    run_cadence_range_steps_s: tuple = _f((2.8, 3.2), range=True, ge=1.5, le=5.0,
+                                          doc="running cadence at the slowest and fastest running speed, steps/s")
+    jump_speed_range_m_s: tuple = _f((2.0, 4.0), range=True, ge=0.5, le=10.0,
+                                     doc="[min, max] take-off speed of jumps and dives, m/s (x sqrt(height / 1.75 m) "
+                                         "below 1.75 m)")
+    jump_elevation_range_deg: tuple = _f((15.0, 55.0), range=True, ge=0.0, le=80.0,
+                                         doc="[min, max] take-off direction above the horizontal, jumps, degrees")
+    dive_elevation_range_deg: tuple = _f((5.0, 35.0), range=True, ge=-30.0, le=80.0,
+                                         doc="[min, max] take-off direction above the horizontal, dives, degrees")
+    jump_entry_pitch_range_deg: tuple = _f((-15.0, 20.0), range=True, ge=-45.0, le=60.0,
+                                           doc="[min, max] body pitch at water entry, jumps (0: upright), degrees")
+    dive_entry_pitch_range_deg: tuple = _f((100.0, 170.0), range=True, ge=45.0, le=200.0,
+                                           doc="[min, max] body pitch at water entry, dives (90: horizontal, "
+                                               "180: head down), degrees")
+    float_depth_range: tuple = _f((0.25, 0.35), range=True, ge=0.1, le=0.5,
+                                  doc="[min, max] depth of the centre of mass under the surface when floating, "
+                                      "fraction of the body height")
 
 
 @dataclasses.dataclass(frozen=True)
