@@ -4,6 +4,7 @@
 # not stated in the paper: momentum 0.9 (PyTorch tutorials' choice), no decay.
 # Everything else takes the defaults of configs/default.yaml (scene, shader,
 # motions). Run: python train.py --config configs/paper_alexnet.yaml
+# (installed from a wheel: thermalsynth-train --config paper_alexnet)
 train:
   model: alexnet
   lr: 0.001

@@ -4,6 +4,7 @@
 # not stated in the paper: momentum 0.9 (PyTorch tutorials' choice), no decay.
 # Everything else takes the defaults of configs/default.yaml (scene, shader,
 # motions). Run: python train.py --config configs/paper_resnet18.yaml
+# (installed from a wheel: thermalsynth-train --config paper_resnet18)
 train:
   model: resnet18
   lr: 0.001

@@ -1,6 +1,7 @@
 # Quick CPU run: about ten minutes on a 2-core CPU, clip generation included,
 # then the best model is scored on 2,000 clips of the synthetic test split.
 #   time python train.py --config configs/quick.yaml      (writes runs/quick/)
+#   thermalsynth-train --config quick                     (the same, installed from a wheel)
 # Scene, shader (the paper's G = 0.05, L = 20), post-processing and motions are
 # the defaults. What differs from the paper's protocol, and why:
 # * the clip generator (about 70 clips/s with 2 workers here, 45-55 while the

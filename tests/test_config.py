@@ -55,7 +55,8 @@ def test_bad_values_name_key_value_and_what_is_allowed(override, key, fragment):
 
 
 def test_unknown_keys_are_rejected_with_the_allowed_ones():
-    with pytest.raises(ConfigError, match=r"shader\.temprature_k: unknown key in shader; allowed keys: .*temperature_k"):
+    allowed = r"shader\.temprature_k: unknown key in shader; allowed keys: .*temperature_k"
+    with pytest.raises(ConfigError, match=allowed):
         load_config(None, ["shader.temprature_k=300"])
     with pytest.raises(ConfigError, match="renderer: unknown key in top level"):
         config_from_dict({"renderer": {}})

@@ -56,12 +56,12 @@ def wheel(tmp_path_factory) -> Path:
     return whl
 
 
-def test_wheel_holds_every_module_and_config(wheel):
+def test_wheel_holds_every_package_file_and_config(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
-    modules = {p.relative_to(REPO).as_posix() for p in (REPO / "thermalsynth_torch").rglob("*.py")
-               if "__pycache__" not in p.parts}
-    missing = sorted(modules - names)
-    assert not missing, f"not in the wheel (add the package to [tool.setuptools] packages): {missing}"
+    files = {p.relative_to(REPO).as_posix() for p in (REPO / "thermalsynth_torch").rglob("*")
+             if p.is_file() and "__pycache__" not in p.parts}
+    missing = sorted(files - names)
+    assert not missing, f"not in the wheel (add to [tool.setuptools] packages or package-data): {missing}"
     configs = {f"thermalsynth_torch/configs/{p.name}" for p in (REPO / "configs").glob("*.yaml")}
     assert configs and configs <= names
     # The package index page: the long description links nothing by relative path.

@@ -16,10 +16,14 @@ import math
 import os
 import types
 import typing
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import yaml
+
+from .postprocess import BLUR_SIGMA_121
+from .shader import PAPER_BODY_TEMPERATURE_K
 
 
 class ConfigError(ValueError):
@@ -54,9 +58,9 @@ class ShaderConfig:
     with ``color`` (default) eps = f * eps_c + (1 - f) * eps_m.
     """
 
-    temperature_k: float = _f(300.5, gt=0.0, le=10000.0, doc="body temperature, kelvin")
+    temperature_k: float = _f(PAPER_BODY_TEMPERATURE_K, gt=0.0, le=10000.0, doc="body temperature, kelvin")
     material: str = _f("human_skin", doc="named material of Table 1 (see shader.MATERIAL_EMISSIVITY)")
-    material_emissivity: typing.Optional[float] = _f(None, ge=0.0, le=1.0, doc="overrides `material`")
+    material_emissivity: float | None = _f(None, ge=0.0, le=1.0, doc="overrides `material`")
     blend_factor: float = _f(0.31, ge=0.0, le=1.0, doc="emissivity blend factor")
     blend_factor_on: str = _f("color", choices=("color", "material"), doc="which emissivity gets the factor")
     gain: float = _f(0.05, ge=0.0, le=100.0, doc="G of Eq. 4, 8-bit levels per W m^-2")
@@ -68,7 +72,7 @@ class PostprocessConfig:
     """Foreground degradation of paper section 3.4 (blur, noise, JPEG)."""
 
     blur_kernel: int = _f(3, ge=1, le=31, odd=True, doc="Gaussian kernel size, pixels (odd)")
-    blur_sigma: float = _f(0.8493218, ge=0.0, le=10.0, doc="Gaussian sigma, pixels; 0.849 gives [1,2,1]/4")
+    blur_sigma: float = _f(BLUR_SIGMA_121, ge=0.0, le=10.0, doc="Gaussian sigma, pixels; 0.849 gives [1,2,1]/4")
     noise_amount: float = _f(0.1, ge=0.0, le=1.0, doc="lerp weight of uniform noise on the person")
     noise_low: float = _f(0.0, ge=0.0, le=255.0, doc="lower end of the uniform noise, 8-bit levels")
     noise_high: float = _f(255.0, ge=0.0, le=255.0, doc="upper end of the uniform noise, 8-bit levels")
@@ -83,7 +87,7 @@ class BackgroundConfig:
     """Where background clips come from (paper section 3.1)."""
 
     source: str = _f("procedural", choices=("procedural", "folder", "ltd"), doc="background source kind")
-    path: typing.Optional[str] = _f(None, doc="folder of frames (folder) or extracted cache (ltd)")
+    path: str | None = _f(None, doc="folder of frames (folder) or extracted cache (ltd)")
     n_clips: int = _f(256, gt=0, doc="number of procedural clips")
     seed: int = _f(0, ge=0, doc="seed of the procedural backgrounds")
 
@@ -202,7 +206,8 @@ class DatasetConfig:
 
     min_visible_px: int = _f(12, ge=1, doc="warped water-region pixels of the person for a visible fall")
     max_resample: int = _f(20, ge=1, le=1000, doc="tries to draw a fall that is visible before giving up")
-    background_cache: int = _f(256, ge=0, le=100000, doc="background clips kept per worker (LRU; 256 procedural clips ~ 85 MB)")
+    background_cache: int = _f(256, ge=0, le=100000,
+                               doc="background clips kept per worker (LRU; 256 procedural clips ~ 85 MB)")
     epoch_size: int = _f(138000, ge=1, doc="samples per epoch (paper: 69,000 per class)")
 
 
@@ -220,7 +225,7 @@ class TrainConfig:
 
     model: str = _f("alexnet", doc="alexnet, resnet18, or a dotted path to an nn.Module factory")
     num_classes: int = _f(2, ge=2, doc="output classes")
-    weights: typing.Optional[str] = _f(None, doc="local weights file for the backbone (never downloaded)")
+    weights: str | None = _f(None, doc="local weights file for the backbone (never downloaded)")
     optimizer: str = _f("sgd", choices=("sgd", "adamw"), doc="sgd (the paper's) or adamw")
     lr: float = _f(1e-3, gt=0.0, le=10.0, doc="learning rate (the peak of a onecycle schedule)")
     lr_schedule: str = _f("constant", choices=("constant", "onecycle"),
@@ -251,8 +256,8 @@ class EvalConfig:
     """Evaluation on real footage (paper 4.1-4.2)."""
 
     threshold: float = _f(0.5, ge=0.0, le=1.0, doc="fall probability above which a clip is a fall")
-    target_sensitivity: typing.Optional[float] = _f(None, gt=0.0, le=1.0,
-                                                    doc="pick the threshold reaching this sensitivity on val")
+    target_sensitivity: float | None = _f(None, gt=0.0, le=1.0,
+                                          doc="pick the threshold reaching this sensitivity on val")
     stride: int = _f(1, ge=1, doc="frames between three-frame stacks of a sequence")
     batch_size: int = _f(64, ge=1, doc="clips per forward pass")
 
@@ -392,7 +397,8 @@ def _check_points(key: str, value: Any, meta: Mapping[str, Any]) -> tuple:
     lo = meta.get("min_length", 0)
     if not isinstance(value, (list, tuple)) or (n is not None and len(value) != n) or len(value) < lo:
         what = f"{n}" if n is not None else f"at least {lo}"
-        raise ConfigError(f"{key}: expected a list of {what} points {'[x, y]' if m == 2 else f'of {m} numbers'}, got {value!r}")
+        points = "[x, y]" if m == 2 else f"of {m} numbers"
+        raise ConfigError(f"{key}: expected a list of {what} points {points}, got {value!r}")
     out = []
     for i, item in enumerate(value):
         if not isinstance(item, (list, tuple)) or (m is not None and len(item) != m):

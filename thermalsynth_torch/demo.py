@@ -63,35 +63,40 @@ def silhouette_frames(rng: np.random.Generator, frame_size: tuple[int, int], n_f
         cx = foot_x + vx * tt * 2
         cy = foot_y + 0.5 * 1.6 * height * tt**2
         ang = -75.0 * tt**1.5 * rng.choice([1, 1, -1])
-        canvas = np.zeros((3, h, w), np.float32)
-        parts = np.full((h, w), -1, np.int16)
-
-        def put(shape_fn, colour, pid):
-            m = np.zeros((h, w), np.uint8)
-            shape_fn(m)
-            sel = m > 0
-            canvas[:, sel] = colour[:, None]
-            parts[sel] = pid
-
         rot = cv2.getRotationMatrix2D((float(cx), float(cy - height / 2)), ang, 1.0)
-
-        def pt(dx, dy):
-            v = rot @ np.array([cx + dx * height, cy - dy * height, 1.0])
-            return int(round(v[0])), int(round(v[1]))
-
         thick = max(int(round(height * 0.09)), 1)
-        put(lambda m: cv2.line(m, pt(-0.06, 0.0), pt(-0.03, 0.47), 1, thick), trousers, CLOTH)
-        put(lambda m: cv2.line(m, pt(0.06, 0.0), pt(0.03, 0.47), 1, thick), trousers, CLOTH)
-        put(lambda m: cv2.line(m, pt(0.0, 0.47), pt(0.0, 0.82), 1, int(thick * 2.2)), shirt, CLOTH)
-        put(lambda m: cv2.line(m, pt(-0.1, 0.8), pt(-0.2 - 0.1 * tt, 0.5 + 0.4 * tt), 1, max(thick - 1, 1)), shirt,
-            CLOTH)
-        put(lambda m: cv2.line(m, pt(0.1, 0.8), pt(0.2 + 0.1 * tt, 0.5 + 0.4 * tt), 1, max(thick - 1, 1)), shirt,
-            CLOTH)
-        put(lambda m: cv2.circle(m, pt(0.0, 0.92), max(int(round(height * 0.07)), 1), 1, -1), skin, SKIN)
-        albedo[t] = canvas
-        part[t] = parts
+        arm = max(thick - 1, 1)
+        strokes = (  # (from, to) in body heights right of and up from the feet, width in pixels, albedo, part
+            ((-0.06, 0.0), (-0.03, 0.47), thick, trousers, CLOTH),
+            ((0.06, 0.0), (0.03, 0.47), thick, trousers, CLOTH),
+            ((0.0, 0.47), (0.0, 0.82), int(thick * 2.2), shirt, CLOTH),
+            ((-0.1, 0.8), (-0.2 - 0.1 * tt, 0.5 + 0.4 * tt), arm, shirt, CLOTH),
+            ((0.1, 0.8), (0.2 + 0.1 * tt, 0.5 + 0.4 * tt), arm, shirt, CLOTH),
+        )
+        for a, b, width, colour, pid in strokes:
+            line = cv2.line(np.zeros((h, w), np.uint8), _pixel(rot, cx, cy, height, a), _pixel(rot, cx, cy, height, b),
+                            1, width)
+            _paint(albedo[t], part[t], line, colour, pid)
+        head = cv2.circle(np.zeros((h, w), np.uint8), _pixel(rot, cx, cy, height, (0.0, 0.92)),
+                          max(int(round(height * 0.07)), 1), 1, -1)
+        _paint(albedo[t], part[t], head, skin, SKIN)
     mask = (part >= 0).astype(np.float32)
     return albedo, part, mask
+
+
+def _pixel(rot: np.ndarray, cx: float, cy: float, height: float, d: tuple[float, float]) -> tuple[int, int]:
+    """Pixel (x, y) of body point ``d``: body heights right of and up from the feet at ``(cx, cy)``, then
+    rotated by the 2 x 3 matrix ``rot``."""
+    v = rot @ np.array([cx + d[0] * height, cy - d[1] * height, 1.0])
+    return int(round(v[0])), int(round(v[1]))
+
+
+def _paint(albedo: np.ndarray, part: np.ndarray, stroke: np.ndarray, colour: np.ndarray, pid: int) -> None:
+    """Paint the nonzero pixels of ``stroke`` (H, W): ``colour`` (3,) into ``albedo`` (3, H, W), ``pid`` into
+    ``part`` (H, W); a later stroke covers an earlier one."""
+    sel = stroke > 0
+    albedo[:, sel] = colour[:, None]
+    part[sel] = pid
 
 
 def _edge_from_polygon(polygon) -> tuple[tuple[float, float], tuple[float, float]]:

@@ -69,7 +69,7 @@ def _gif(path: Path, full: np.ndarray, warped: np.ndarray, polygon, duration_ms:
     p = np.asarray(polygon)
     x1 = int(min(full.shape[2], np.ceil(p[:, 0].max()) + 40))
     frames = []
-    for f, wf in zip(full, warped):
+    for f, wf in zip(full, warped, strict=True):
         crop = np.clip(f[:, :x1], 0, 255).astype(np.uint8)
         wv = (np.clip(wf, 0, 1) * 255).astype(np.uint8)
         canvas = np.zeros((crop.shape[0], crop.shape[1] + wv.shape[1] + 4), np.uint8)
