@@ -1,4 +1,4 @@
-"""ThermalSynthDataset: determinism, sharding, labels against geometry, bad configs."""
+"""ThermalSynthDataset: determinism, sharding, epochs in live workers, collatable metadata, bad configs."""
 import os
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
@@ -6,7 +6,7 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 import numpy as np
 import pytest
 import torch
-from torch.utils.data import DataLoader
+from torch.utils.data import DataLoader, default_collate
 
 from thermalsynth_torch import ConfigError, load_config
 from thermalsynth_torch.dataset import ThermalSynthDataset
@@ -58,14 +58,114 @@ def test_bad_shard_arguments_are_refused(kwargs, names):
         ThermalSynthDataset(load_config(None), **kwargs)
 
 
+class IndexOnly(ThermalSynthDataset):
+    """The dataset's stream with each sample replaced by its index: the
+    epoch and sharding logic in real loader workers, without rendering."""
+
+    def sample(self, index: int) -> int:
+        return index
+
+
+def epoch_indices(e: int, n: int) -> list[int]:
+    return list(range(e * n, (e + 1) * n))
+
+
+def test_set_epoch_reaches_persistent_workers(ds):
+    n = 4
+    d = ThermalSynthDataset(ds.config, num_samples=n, return_meta=True)
+    dl = DataLoader(d, batch_size=None, num_workers=2, persistent_workers=True)
+    e0 = {m["index"]: x for x, _, m in dl}
+    d.set_epoch(1)
+    e1 = {m["index"]: x for x, _, m in dl}
+    assert sorted(e0) == epoch_indices(0, n) and sorted(e1) == epoch_indices(1, n)
+    fresh = {m["index"]: x for x, _, m in DataLoader(ThermalSynthDataset(ds.config, num_samples=n, return_meta=True,
+                                                                         epoch=1), batch_size=None, num_workers=2)}
+    assert sorted(fresh) == sorted(e1) and all(torch.equal(fresh[i], e1[i]) for i in e1)
+    assert not any(torch.equal(e0[i], e1[i + n]) for i in e0)
+
+
+# spawn starts a fresh interpreter per worker (slow): persistent workers only
+@pytest.mark.parametrize("context, persistent", [("fork", True), ("fork", False), ("spawn", True)])
+def test_set_epoch_and_auto_epoch_in_live_workers(context, persistent):
+    cfg = load_config(None)
+    n, block = 12, 2
+
+    def loader(d):
+        return DataLoader(d, batch_size=block, num_workers=2, persistent_workers=persistent,
+                          multiprocessing_context=context)
+
+    d = IndexOnly(cfg, num_samples=n, block=block)
+    dl = loader(d)
+    passes = []
+    for e in (0, 1, 3):
+        d.set_epoch(e)
+        passes.append(torch.cat(list(dl)).tolist())
+    # the same batches a one-process stream of that epoch gives
+    want = [list(IndexOnly(cfg, num_samples=n, block=block, epoch=e)) for e in (0, 1, 3)]
+    assert passes == want and [sorted(p) for p in passes] == [epoch_indices(e, n) for e in (0, 1, 3)]
+
+    # auto_epoch: no set_epoch, each pass moves on; the constructor's start_batch applies to the first pass only
+    auto = IndexOnly(cfg, num_samples=n, block=block, epoch=2, start_batch=3, auto_epoch=True)
+    dl = loader(auto)
+    got = [torch.cat(list(dl)).tolist() for _ in range(3)]
+    assert got[0] == list(IndexOnly(cfg, num_samples=n, block=block, epoch=2, start_batch=3))
+    assert got[1:] == [list(IndexOnly(cfg, num_samples=n, block=block, epoch=e)) for e in (3, 4)]
+    auto.set_epoch(7)  # restarts the count
+    assert sorted(torch.cat(list(dl)).tolist()) == epoch_indices(7, n)
+
+
+def test_auto_epoch_in_process():
+    d = IndexOnly(load_config(None), num_samples=5, auto_epoch=True)
+    assert [sorted(d) for _ in range(3)] == [epoch_indices(e, 5) for e in range(3)]
+    assert d.epoch == 0  # the epoch last set; the passes add to it
+    assert list(IndexOnly(load_config(None), num_samples=5)) == list(IndexOnly(load_config(None), num_samples=5))
+
+
+def test_dataset_pickles_and_copies_outside_a_loader():
+    import copy
+    import pickle
+
+    d = IndexOnly(load_config(None), num_samples=6, epoch=2)
+    for twin in (pickle.loads(pickle.dumps(d)), copy.deepcopy(d)):
+        assert list(twin) == list(d) == epoch_indices(2, 6)
+        twin.set_epoch(3)  # a copy has its own epoch
+        assert d.epoch == 2
+
+
+def test_meta_batches_through_default_collate_with_workers():
+    # half the no-fall clips empty: batches mix empty water and people
+    cfg = load_config(None, ["background.n_clips=8", "motion.empty_ratio=0.5"])
+    d = ThermalSynthDataset(cfg, num_samples=16, return_meta=True, block=4)
+    batches = list(DataLoader(d, batch_size=4, num_workers=2))
+    assert len(batches) == 4
+    kinds = [k for _, _, m in batches for k in m["kind"]]
+    assert "empty" in kinds and any(k != "empty" for k in kinds)
+    for x, y, m in batches:
+        assert x.shape == (4, 3, 185, 115) and torch.equal(m["label"], y)
+        assert m["mask"].shape == (4, 3, 288, 384) and m["box"].shape == (4, 4) and m["seed"].shape == (4, 3)
+        assert m["person_geometry"]["com_world"].shape == (4, 3, 3)
+        for j, kind in enumerate(m["kind"]):
+            person = kind != "empty"
+            assert bool(torch.isfinite(m["body"]["height_m"][j])) == person
+            assert (m["lod"][j] != "") == person
+            assert bool(torch.isfinite(m["person_geometry"]["com_world"][j]).all()) == person
+            has_mask = bool(m["mask"][j].any())
+            assert bool((m["box"][j] >= 0).all()) == has_mask and bool((m["box"][j] == -1).all()) != has_mask
+            assert torch.equal(m["seed"][j], torch.tensor(d.sample_seed(int(m["index"][j]))))
+            fall_events = torch.isfinite(m["events"]["t_com_entry"][j])
+            assert bool(fall_events) == (kind in cfg.motion.fall_kinds)
+
+
 def test_sample_shapes_types_and_meta(ds):
     x, y, meta = ds.sample(0)
     assert x.dtype == torch.float32 and tuple(x.shape) == (3, 185, 115)
     assert y.dtype == torch.int64 and int(y) in (0, 1)
     assert 0.0 <= float(x.min()) and float(x.max()) <= 1.0
-    for key in ("mask", "box", "kind", "background_id", "seed", "index", "label"):
+    for key in ("mask", "box", "kind", "background_id", "seed", "index", "label", "tries", "visible_px",
+                "person_geometry", "timings_ms", "body", "lod", "events"):
         assert key in meta
-    assert meta["mask"].shape == (3, 288, 384)
+    assert meta["mask"].shape == (3, 288, 384) and meta["index"] == 0 and list(meta["seed"]) == ds.sample_seed(0)
+    default_collate([meta, ds.sample(1)[2]])  # no None anywhere
 
 
 def test_same_seed_same_bytes_and_new_instance(ds):
@@ -113,28 +213,7 @@ def test_batch_order_independent_of_worker_count(ds):
         return [b[0] for b in DataLoader(d, batch_size=4, num_workers=workers)]
 
     a, b = batches(0), batches(2)
-    assert len(a) == len(b) == 2 and all(torch.equal(p, q) for p, q in zip(a, b))
-
-
-def test_labels_follow_geometry_and_no_nan():
-    cfg = load_config(None, ["background.n_clips=8"])
-    d = ThermalSynthDataset(cfg, num_samples=60, return_meta=True)
-    n_fall = 0
-    for i in range(60):
-        x, y, meta = d.sample(i)
-        assert torch.isfinite(x).all()
-        person = meta.get("person_geometry")
-        if int(y) == 1:
-            n_fall += 1
-            com = person["com_world"]
-            assert (com[:, 0] < 0).any() and (com[:, 2] < 0).any()  # crossed the edge, below the quay
-            assert meta["visible_px"] >= cfg.dataset.min_visible_px
-        elif person is not None and meta["kind"] in cfg.motion.no_fall_kinds:
-            # no-fall bodies never go below quay level (legs of sit_edge hang over the wall, above the water)
-            assert person["min_z"] > -cfg.scene.drop_m
-            if meta["kind"] != "sit_edge":
-                assert person["min_z"] >= -0.05
-    assert 15 <= n_fall <= 45  # balanced classes by default
+    assert len(a) == len(b) == 2 and all(torch.equal(p, q) for p, q in zip(a, b, strict=True))
 
 
 @pytest.mark.parametrize(

@@ -13,6 +13,7 @@ import pytest
 import torch
 
 from thermalsynth_torch import load_config
+from thermalsynth_torch.camera import projected_box
 from thermalsynth_torch.checks import NonFiniteError, require_finite
 from thermalsynth_torch.composite import screen_composite
 from thermalsynth_torch.dataset import ThermalSynthDataset
@@ -20,9 +21,7 @@ from thermalsynth_torch.jpeg import jpeg_codec
 from thermalsynth_torch.motion import rest_pose
 from thermalsynth_torch.people import Phenotype, years_to_age
 from thermalsynth_torch.postprocess import ForegroundPipeline, degrade_and_composite, noise_lerp
-from thermalsynth_torch.render import projected_box
-from thermalsynth_torch.sample import (Person, composite_person, person_layers, render_sample,
-                                       stick_figure_submerged, visible_water_px, warp_clip)
+from thermalsynth_torch.sample import Person, composite_person, person_layers, render_sample, warp_clip
 from thermalsynth_torch.shader import ThermalShader, thermal_intensity, thermal_shade
 from thermalsynth_torch.warp import water_warp, water_warp_opencv
 
@@ -231,30 +230,6 @@ def test_person_under_the_water_is_hidden_and_not_rendered_for_a_fall(worker, ad
     assert layers.mask.sum() == 0 and np.all(comp == 100.0)
 
 
-def test_stick_figure_submerged_only_when_the_rendered_body_is_hidden(worker):
-    # The pre-check that skips rendering must never skip a body the renderer would show.
-    from thermalsynth_torch.motion import MotionParams, sample_motion
-    from thermalsynth_torch.people import sample_phenotype
-    from thermalsynth_torch.sample import _pose_person
-
-    cfg, st = worker
-    rng = np.random.default_rng(5)
-    params = MotionParams(wall_batter_m=cfg.scene.wall_batter_m, fall_phase_weights=(0.0, 0.0, 1.0),
-                          splash_window_s=2.0)
-    skipped = 0
-    for i in range(40):
-        phen = sample_phenotype(rng)
-        motion = sample_motion(("jump_feet_first", "dive_head_first", "trip_topple")[i % 3], rng, params, 3,
-                               phen.height_m)
-        if not stick_figure_submerged(motion, cfg.scene.drop_m):
-            continue
-        skipped += 1
-        person = _pose_person(cfg, st, motion.kind, phen, motion)
-        layers = person_layers(cfg, st, person, st.scene.occlusion_mask, np.random.default_rng(i))
-        assert layers is None or layers.mask.sum() == 0, (i, motion.kind)
-    assert skipped >= 5  # the window reaches 2 s into the water: many clips are under
-
-
 def in_front_of_the_water(st, drop_m: float, u: float, v: float, fraction: float = 0.5) -> tuple[float, float, float]:
     """Camera-frame point on the ray of pixel (u, v), ``fraction`` of the way to
     where the ray meets the water surface (so the surface cannot hide it)."""
@@ -289,18 +264,18 @@ def test_person_partly_outside_the_frame(worker, adult):
     ("very tall heavy adult", Phenotype(gender=1.0, age=0.5, height=1.0, weight=1.0, muscle=1.0, proportions=1.0)),
 ])
 def test_extreme_bodies_through_the_whole_sample(worker, monkeypatch, name, phen):
-    import thermalsynth_torch.people as people
+    import thermalsynth_torch.sample as sample
 
     cfg, st = worker
     measured = st.body.measure(phen)
     assert 0.5 < measured.height_m < 2.3, (name, measured.height_m)
-    monkeypatch.setattr(people, "sample_phenotype", lambda rng, *a, **k: measured)
+    monkeypatch.setattr(sample, "sample_phenotype", lambda rng, *a, **k: measured)
     fall_cfg = load_config(None, ["background.n_clips=4", "motion.fall_ratio=1.0"])
     labels = []
     for i in range(6):
         clip, label, meta = render_sample(fall_cfg, st, np.random.default_rng([7, i]), seed=i)
         assert np.isfinite(clip).all() and 0 <= clip.min() and clip.max() <= 1, (name, i)
-        assert meta["body"]["height_m"] == measured.height_m
+        assert meta.body.height_m == measured.height_m
         labels.append(label)
     assert all(labels), (name, labels)  # every fall drawn for this body is a visible fall
 

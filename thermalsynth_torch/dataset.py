@@ -17,6 +17,14 @@ even arrive in the same order for any number of workers. Splits ``train``,
 ``val`` and ``test`` are separate seed domains; ``set_epoch(e)`` moves the
 training stream to fresh indices.
 
+Epochs and live workers. The epoch and start batch live in a small
+shared-memory tensor made in the constructor: loader workers (fork, spawn or
+forkserver, persistent or not) inherit it and read it at each ``__iter__``,
+so a ``set_epoch`` in the parent between passes reaches them. With
+``auto_epoch=True`` every pass after the first moves on to the next epoch by
+itself, for loops (and frameworks such as Lightning) that never call
+``set_epoch`` on an iterable dataset.
+
 Labels come from the geometry, not from the motion's name: a clip is a fall
 (1) when in some frame the body's centre of mass has left the quay (beyond
 the edge, below the quay level) *and* at least ``dataset.min_visible_px``
@@ -30,23 +38,22 @@ post-processing on the person's ROI only; background clips cached per worker.
 """
 from __future__ import annotations
 
-import collections
-import dataclasses
 import os
-from typing import Any, Iterator
+from collections.abc import Iterator
 
 import numpy as np
 import torch
 from torch.utils.data import IterableDataset, get_worker_info
 
-from .backgrounds import make_background_source
+from .backgrounds import check_source
 from .config import Config, ConfigError, load_config
-from .postprocess import ForegroundPipeline
-from .scene import HarbourScene
-from .shader import ThermalShader
-from .warp import water_homography
+from .sample import render_sample
+from .worker import WorkerState
 
 SPLITS = {"train": 0, "val": 1, "test": 2}
+
+MAX_AUTO_EPOCH_WORKERS = 256
+"""Loader workers per process that ``auto_epoch`` can count passes for."""
 
 
 def _dist_rank_world() -> tuple[int, int]:
@@ -78,21 +85,6 @@ def shard_blocks(n_blocks: int, rank: int, world: int, worker: int, n_workers: i
         b += world * n_workers
 
 
-@dataclasses.dataclass
-class _Worker:
-    """Per-process state, built lazily inside the worker (never pickled)."""
-
-    scene: HarbourScene
-    source: Any
-    body: Any
-    shader: ThermalShader
-    pipeline: ForegroundPipeline
-    homography: np.ndarray
-    bg_cache: collections.OrderedDict
-    occluders: list
-    pid: int
-
-
 class ThermalSynthDataset(IterableDataset):
     """Streams ``(clip, label)``: ``clip`` float32 ``[T, H_out, W_out]`` in [0, 1]
     (``[3, 185, 115]`` by default), ``label`` int64 (0 no fall, 1 fall).
@@ -102,8 +94,10 @@ class ThermalSynthDataset(IterableDataset):
             for the defaults.
         split: ``"train"``, ``"val"`` or ``"test"`` (separate seed domains).
         num_samples: samples per pass (default ``dataset.epoch_size``).
-        return_meta: also yield a dict (masks, box, motion kind, body
-            parameters, background id, seed).
+        return_meta: also yield a dict, :meth:`SampleMeta.as_dict()
+            <thermalsynth_torch.sample.SampleMeta.as_dict>` (masks, box,
+            motion kind, body parameters, background id, seed, index), which
+            ``default_collate`` batches (absent values are -1, NaN or ``""``).
         block: contiguous indices per worker turn (use the batch size to get
             the same batch order for any number of workers).
         epoch: epoch of the training stream (see :meth:`set_epoch`).
@@ -113,11 +107,18 @@ class ThermalSynthDataset(IterableDataset):
         rank, world: this process's DDP rank and the number of ranks; both
             unset (default): from ``torch.distributed`` or the ``RANK`` /
             ``WORLD_SIZE`` environment, else 0 of 1.
+        auto_epoch: each pass over the dataset after the first (each new
+            ``iter(loader)``, in every loader worker) takes the next epoch:
+            pass ``p`` after ``set_epoch(e)`` (or the constructor) streams
+            epoch ``e + p``, from ``start_batch`` at ``p = 0`` and from batch 0
+            after. For frameworks that never call :meth:`set_epoch` on an
+            iterable dataset (Lightning). Off: every pass streams the epoch
+            last set.
     """
 
     def __init__(self, config: Config | str | None = None, split: str = "train", num_samples: int | None = None,
                  return_meta: bool = False, block: int = 1, epoch: int = 0, start_batch: int = 0,
-                 rank: int | None = None, world: int | None = None) -> None:
+                 rank: int | None = None, world: int | None = None, auto_epoch: bool = False) -> None:
         super().__init__()
         if not isinstance(config, Config):
             config = load_config(config)
@@ -130,46 +131,84 @@ class ThermalSynthDataset(IterableDataset):
         if (rank is None) != (world is None) or (world is not None and not 0 <= rank < world):
             raise ConfigError(f"rank, world: expected both unset or 0 <= rank < world, got {rank}, {world}")
         _validate_kinds(config)
+        check_source(config)  # a bad background.path fails here, not in a worker
         self.config = config
         self.split = split
         self.num_samples = config.dataset.epoch_size if num_samples is None else num_samples
         self.return_meta = return_meta
         self.block = block
-        self.set_epoch(epoch, start_batch)
         self.rank, self.world = rank, world
-        self._state: _Worker | None = None
+        self.auto_epoch = auto_epoch
+        # [epoch, start_batch, passes begun by loader worker 0, 1, ...] in shared
+        # memory: persistent workers hold their own copy of the dataset, this
+        # tensor is the one thing they share with the parent.
+        self._shared = torch.zeros(2 + MAX_AUTO_EPOCH_WORKERS, dtype=torch.int64).share_memory_()
+        self.set_epoch(epoch, start_batch)
+        self._state: WorkerState | None = None
 
     # ------------------------------------------------------------------ stream
 
     def set_epoch(self, epoch: int, start_batch: int = 0) -> None:
         """Use the indices of ``epoch`` (training split: fresh samples per
         epoch), from the rank's batch ``start_batch`` on (0: the whole epoch;
-        a ``start_batch`` given to the constructor applies to its epoch only)."""
+        a ``start_batch`` given to the constructor applies to its epoch only).
+        Loader workers that are already running (``persistent_workers``) see
+        it at their next pass; with ``auto_epoch`` the pass count restarts."""
         if start_batch < 0:
             raise ConfigError(f"start_batch: expected >= 0, got {start_batch}")
-        self.epoch = epoch
-        self.start_batch = start_batch
+        self._shared[0] = epoch
+        self._shared[1] = start_batch
+        self._shared[2:] = 0
+
+    @property
+    def epoch(self) -> int:
+        """The epoch last set (:meth:`set_epoch`); ``auto_epoch`` passes add to it."""
+        return int(self._shared[0])
+
+    @property
+    def start_batch(self) -> int:
+        return int(self._shared[1])
 
     def __len__(self) -> int:
         return self.num_samples
 
-    def _index_range(self) -> tuple[int, int]:
-        start = self.epoch * self.num_samples if self.split == "train" else 0
+    def _index_range(self, epoch: int | None = None) -> tuple[int, int]:
+        start = (self.epoch if epoch is None else epoch) * self.num_samples if self.split == "train" else 0
         return start, start + self.num_samples
 
-    def indices(self, worker: int = 0, n_workers: int = 1) -> Iterator[int]:
+    def indices(self, worker: int = 0, n_workers: int = 1, epoch: int | None = None,
+                start_batch: int | None = None) -> Iterator[int]:
         """The sample indices loader worker ``worker`` of ``n_workers`` yields,
-        in order (:func:`shard_blocks` of this process's rank)."""
+        in order (:func:`shard_blocks` of this process's rank), for ``epoch``
+        from ``start_batch`` (default: as last set by :meth:`set_epoch`)."""
         rank, world = _dist_rank_world() if self.rank is None else (self.rank, self.world)
-        start, stop = self._index_range()
-        for b in shard_blocks(-(-self.num_samples // self.block), rank, world, worker, n_workers, self.start_batch):
+        start, stop = self._index_range(epoch)
+        first = self.start_batch if start_batch is None else start_batch
+        for b in shard_blocks(-(-self.num_samples // self.block), rank, world, worker, n_workers, first):
             yield from range(start + b * self.block, min(start + (b + 1) * self.block, stop))
 
-    def __iter__(self):
+    def _begin_pass(self, worker: int) -> tuple[int, int]:
+        """(epoch, start_batch) of the pass loader worker ``worker`` begins now."""
+        epoch, start_batch = self.epoch, self.start_batch
+        if self.auto_epoch:
+            if worker >= MAX_AUTO_EPOCH_WORKERS:
+                raise RuntimeError(f"auto_epoch counts passes for {MAX_AUTO_EPOCH_WORKERS} loader workers, "
+                                   f"this is worker {worker}")
+            # Only worker ``worker`` writes its slot: no lock, and every worker
+            # counts every pass, so all agree on the pass number.
+            passes = int(self._shared[2 + worker])
+            self._shared[2 + worker] = passes + 1
+            if passes:
+                epoch, start_batch = epoch + passes, 0
+        return epoch, start_batch
+
+    def __iter__(self) -> Iterator:
+        # Not a generator: the epoch is read when the loader (or worker) asks
+        # for the iterator, before the pass's first sample is requested.
         info = get_worker_info()
         wid, nw = (info.id, info.num_workers) if info is not None else (0, 1)
-        for i in self.indices(wid, nw):
-            yield self.sample(i)
+        epoch, start_batch = self._begin_pass(wid)
+        return (self.sample(i) for i in self.indices(wid, nw, epoch, start_batch))
 
     def __getstate__(self):
         # The per-worker state (GL context, body model, caches) never travels.
@@ -179,24 +218,9 @@ class ThermalSynthDataset(IterableDataset):
 
     # ------------------------------------------------------------------ one sample
 
-    def _worker(self) -> _Worker:
+    def _worker(self) -> WorkerState:
         if self._state is None or self._state.pid != os.getpid():
-            from .people import BodyModel
-            from .sample import occluder_meshes
-
-            cfg = self.config
-            scene = HarbourScene.from_config(cfg)
-            self._state = _Worker(
-                scene=scene,
-                source=make_background_source(cfg),
-                body=BodyModel(),
-                shader=ThermalShader.from_config(cfg.shader),
-                pipeline=ForegroundPipeline.from_config(cfg.postprocess),
-                homography=water_homography(cfg.warp.polygon, cfg.warp.height, cfg.warp.width),
-                bg_cache=collections.OrderedDict(),
-                occluders=occluder_meshes(scene),
-                pid=os.getpid(),
-            )
+            self._state = WorkerState.from_config(self.config)
         return self._state
 
     def sample_seed(self, index: int) -> list[int]:
@@ -205,8 +229,6 @@ class ThermalSynthDataset(IterableDataset):
 
     def sample(self, index: int):
         """Sample ``index`` of this split (pure function of config, seed, split, index)."""
-        from .sample import render_sample
-
         st = self._worker()
         rng = np.random.default_rng(self.sample_seed(index))
         clip, label, meta = render_sample(self.config, st, rng, seed=index)
@@ -216,9 +238,9 @@ class ThermalSynthDataset(IterableDataset):
         clip_t = torch.from_numpy(clip)
         label_t = torch.tensor(label, dtype=torch.int64)
         if self.return_meta:
-            meta["seed"] = self.sample_seed(index)
-            meta["index"] = int(index)
-            return clip_t, label_t, meta
+            meta.seed = tuple(self.sample_seed(index))
+            meta.index = int(index)
+            return clip_t, label_t, meta.as_dict()
         return clip_t, label_t
 
 

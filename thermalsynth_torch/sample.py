@@ -1,24 +1,35 @@
 """One sample, end to end: motion -> bodies -> render -> shade -> post-process -> warp.
 
 :func:`render_sample` is what a dataset worker runs per sample. It takes the
-worker's state (scene, background source, body model, shader, pipeline) and
-the sample's own generator, so that a sample is a pure function of its seed.
+worker's :class:`~thermalsynth_torch.worker.WorkerState` (scene, background
+source, body model, shader, pipeline) and the sample's own generator, so that
+a sample is a pure function of its seed; it returns the clip, the label and a
+:class:`SampleMeta`.
 """
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from typing import Any
 
 import numpy as np
 import torch
 
+from .backgrounds.base import BackgroundClip
+from .camera import PinholeCamera, projected_box
+from .config import Config
+from .motion import MotionClip, MotionParams, has_left_quay, keypoints_world, sample_motion
+from .people import PARTS, Phenotype, choose_lod, sample_phenotype
+from .render import RenderMesh, get_worker_renderer
 from .roi import JPEG_ALIGN, Box, align_box
-from .shader import MATERIAL_EMISSIVITY
+from .scene import HarbourScene
+from .shader import MATERIAL_EMISSIVITY, PAPER_BODY_TEMPERATURE_K
 from .warp import water_warp, water_warp_opencv
+from .worker import WorkerState, occluder_meshes  # noqa: F401  (occluder_meshes: re-exported, it lived here)
 
 PAPER_EMISSIVITY = MATERIAL_EMISSIVITY["paper_uniform"]
-PAPER_TEMPERATURE_K = 300.5
+PAPER_TEMPERATURE_K = PAPER_BODY_TEMPERATURE_K
 ROI_MARGIN_PX = 4
 
 
@@ -31,10 +42,10 @@ class Person:
     """What one person contributes to a clip."""
 
     kind: str
-    phenotype: Any
-    motion: Any
+    phenotype: Phenotype
+    motion: MotionClip | None  # None for a hand-placed body (tests)
     lod: str
-    vertices_world: list[np.ndarray]  # T x (V, 3)
+    vertices_world: list[np.ndarray]  # T x (V, 3), metres
     faces: np.ndarray
     face_part: np.ndarray
 
@@ -58,7 +69,7 @@ def sample_clothing(rng: np.random.Generator, n_parts: int, parts: tuple[str, ..
     return out
 
 
-def thermal_maps(cfg, rng: np.random.Generator, part: np.ndarray, parts: tuple[str, ...]):
+def thermal_maps(cfg: Config, rng: np.random.Generator, part: np.ndarray, parts: tuple[str, ...]):
     """Per-pixel emissivity and temperature (kelvin) from the rendered part ids.
 
     ``paper`` preset: the uniform 0.972 / 300.5 K of the paper. ``part_based``:
@@ -84,7 +95,7 @@ def _transform(m: np.ndarray, v: np.ndarray) -> np.ndarray:
     return (v @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
 
 
-def _projected_height_px(camera, m: np.ndarray, height_m: float) -> float:
+def _projected_height_px(camera: PinholeCamera, m: np.ndarray, height_m: float) -> float:
     pts = np.array([[0, 0, 0], [0, 0, height_m]], np.float64)
     uv, z = camera.project(_transform(m, pts))
     if not np.isfinite(uv).all():
@@ -103,7 +114,7 @@ def _intersects(a: Box, b: Box) -> bool:
     return a.y0 < b.y1 and b.y0 < a.y1 and a.x0 < b.x1 and b.x0 < a.x1
 
 
-def water_box(scene) -> Box:
+def water_box(scene: HarbourScene) -> Box:
     p = scene.water_polygon
     h, w = scene.frame_size
     return Box(max(int(np.floor(p[:, 1].min())), 0), min(int(np.ceil(p[:, 1].max())) + 1, h),
@@ -120,14 +131,9 @@ def water_box(scene) -> Box:
 FALL_PHASE_WEIGHTS = (0.0, 0.5, 0.3)
 
 
-def _draw_motion(cfg, rng: np.random.Generator, kind: str, phen):
+def _draw_motion(cfg: Config, rng: np.random.Generator, kind: str, phen: Phenotype) -> MotionClip:
     """The motion of one person ``phen`` (cheap: no skinning yet)."""
-    from .motion import MotionParams, sample_motion
-
-    mc = cfg.motion
-    params = MotionParams(frame_interval_s=mc.frame_interval_s, drop_m=cfg.scene.drop_m,
-                          wall_batter_m=cfg.scene.wall_batter_m, quay_y_range=tuple(cfg.scene.quay_y_range),
-                          fall_phase_weights=FALL_PHASE_WEIGHTS)
+    params = MotionParams.from_config(cfg.motion, cfg.scene, fall_phase_weights=FALL_PHASE_WEIGHTS)
     return sample_motion(kind, rng, params, cfg.clip.n_frames, phen.height_m)
 
 
@@ -137,42 +143,30 @@ SUBMERGED_MARGIN_M = 0.25
 point): :func:`stick_figure_submerged` leaves this much headroom."""
 
 
-def stick_figure_submerged(motion, drop_m: float) -> bool:
+def stick_figure_submerged(motion: MotionClip, drop_m: float) -> bool:
     """True when every keypoint of every frame is more than :data:`SUBMERGED_MARGIN_M`
     under the water surface (Z = -``drop_m``): the water hides the whole body,
     so there is nothing to render (tests check the rendered mask is empty)."""
-    from .motion import keypoints_world
-
     if not motion.person_present:
         return False
     return bool(keypoints_world(motion)[:, :, 2].max() < -drop_m - SUBMERGED_MARGIN_M)
 
 
-def _pose_person(cfg, st, kind: str, phen, motion) -> Person:
+def _pose_person(cfg: Config, st: WorkerState, kind: str, phen: Phenotype, motion: MotionClip) -> Person:
     """Skin the body in every frame's pose and place it in the world."""
-    from .people import choose_lod
-
     if cfg.people.lod == "auto":
         px = max(_projected_height_px(st.scene.camera, m, phen.height_m) for m in motion.body_to_world)
         lod = choose_lod(px)
     else:
         lod = cfg.people.lod
     meshes = st.body.posed_meshes(phen, list(motion.poses), lod)
-    verts = [_transform(m, bm.vertices) for m, bm in zip(motion.body_to_world, meshes)]
+    verts = [_transform(m, bm.vertices) for m, bm in zip(motion.body_to_world, meshes, strict=True)]
     return Person(kind, phen, motion, lod, verts, meshes[0].faces, meshes[0].face_part)
 
 
-def occluder_meshes(scene) -> list:
-    """The scene's static occluders as render meshes (built once per worker)."""
-    from .render import RenderMesh
-
-    return [RenderMesh.solid(m.vertices, m.faces, (0.0, 0.0, 0.0), m.label, m.name) for m in scene.meshes]
-
-
-def _render_person(st, person: Person, albedo_parts: np.ndarray, box: Box):
+def _render_person(st: WorkerState, person: Person, albedo_parts: np.ndarray,
+                   box: Box) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Render every frame of ``person`` in ``box``; full-frame arrays out."""
-    from .render import RenderMesh, get_worker_renderer
-
     rend = get_worker_renderer()
     h, w = st.scene.frame_size
     t = len(person.vertices_world)
@@ -191,7 +185,8 @@ def _render_person(st, person: Person, albedo_parts: np.ndarray, box: Box):
     return albedo, part, mask
 
 
-def _background(st, cfg, index: int):
+def _background(st: WorkerState, cfg: Config, index: int) -> BackgroundClip:
+    """Background clip ``index`` through the worker's LRU cache (``dataset.background_cache`` clips)."""
     cache = st.bg_cache
     if index in cache:
         cache.move_to_end(index)
@@ -204,23 +199,27 @@ def _background(st, cfg, index: int):
     return clip
 
 
-def _warp_frames(frames: np.ndarray, st, cfg) -> np.ndarray:
+def _warp_frames(frames: np.ndarray, st: WorkerState, cfg: Config) -> np.ndarray:
     wc = cfg.warp
     if wc.backend == "kornia":
         return water_warp(torch.from_numpy(frames), None, wc.height, wc.width, homography=st.homography).numpy()
     return water_warp_opencv(frames, None, wc.height, wc.width, homography=st.homography)
 
 
+TIMED_STAGES = ("background", "motion_and_body", "render", "shade", "postprocess", "warp")
+"""The stages of :attr:`SampleMeta.timings_ms` (a stage a sample skips stays at 0.0 ms)."""
+
+
 class _Timer:
     """Accumulates wall time per stage, milliseconds (the sample's ``timings_ms``)."""
 
     def __init__(self) -> None:
-        self.ms: dict[str, float] = {}
+        self.ms: dict[str, float] = dict.fromkeys(TIMED_STAGES, 0.0)
         self._t = time.perf_counter()
 
     def lap(self, stage: str) -> None:
         now = time.perf_counter()
-        self.ms[stage] = self.ms.get(stage, 0.0) + (now - self._t) * 1e3
+        self.ms[stage] += (now - self._t) * 1e3
         self._t = now
 
 
@@ -232,14 +231,24 @@ def _draw_kind(rng: np.random.Generator, mc, want_fall: bool) -> str:
     return str(rng.choice(mc.no_fall_kinds))
 
 
-def person_geometry(person: Person) -> dict:
-    """Mesh-based geometry per frame: ``com_world`` (T, 3) (vertex mean, metres),
-    ``min_z`` (lowest vertex, metres) and ``left_quay`` (some frame's centre of
-    mass beyond the edge, X < 0, and below the quay level, Z < 0)."""
+@dataclasses.dataclass
+class PersonGeometry:
+    """Mesh-based geometry of a posed person: ``com_world`` (T, 3) float64,
+    the vertex mean per frame, metres; ``min_z`` the lowest vertex of any
+    frame, metres; ``left_quay``: some frame has the centre of mass beyond the
+    edge (X < 0) and below the quay level (Z < 0), the label's rule."""
+
+    com_world: np.ndarray
+    min_z: float
+    left_quay: bool
+
+
+def person_geometry(person: Person) -> PersonGeometry:
+    """The :class:`PersonGeometry` of ``person``'s world vertices."""
     com = np.stack([v.mean(axis=0) for v in person.vertices_world]).astype(np.float64)
     min_z = float(min(v[:, 2].min() for v in person.vertices_world))
     left = bool(((com[:, 0] < 0.0) & (com[:, 2] < 0.0)).any())
-    return {"com_world": com, "min_z": min_z, "left_quay": left}
+    return PersonGeometry(com, min_z, left)
 
 
 @dataclasses.dataclass
@@ -254,14 +263,12 @@ class PersonLayers:
     box: Box
 
 
-def person_layers(cfg, st, person: Person, occlusion: np.ndarray, rng: np.random.Generator) -> PersonLayers | None:
+def person_layers(cfg: Config, st: WorkerState, person: Person, occlusion: np.ndarray,
+                  rng: np.random.Generator) -> PersonLayers | None:
     """Clothing drawn from ``rng`` and the person rendered in every frame; ``None``
     (and no draw) when the projected box misses the water region, where nothing
     of the person could reach the warped sample. ``occlusion``: bool (H, W)
     near-occluder mask (pixels the person is hidden behind)."""
-    from .people import PARTS
-    from .render import projected_box
-
     h, w = st.scene.frame_size
     box = union_box([projected_box(st.scene.camera, v, (h, w), ROI_MARGIN_PX) for v in person.vertices_world])
     if box is None or not _intersects(box, water_box(st.scene)):
@@ -274,18 +281,16 @@ def person_layers(cfg, st, person: Person, occlusion: np.ndarray, rng: np.random
     return PersonLayers(albedo, part, mask, box)
 
 
-def visible_water_px(layers: PersonLayers, st, cfg) -> int:
+def visible_water_px(layers: PersonLayers, st: WorkerState, cfg: Config) -> int:
     """Most person pixels inside the warped water region in any one frame."""
     return int((_warp_frames(layers.mask, st, cfg) > 0.5).sum(axis=(1, 2)).max())
 
 
-def composite_person(cfg, st, frames: np.ndarray, layers: PersonLayers, rng: np.random.Generator, seed: int,
-                     timer: "_Timer | None" = None) -> np.ndarray:
+def composite_person(cfg: Config, st: WorkerState, frames: np.ndarray, layers: PersonLayers,
+                     rng: np.random.Generator, seed: int, timer: _Timer | None = None) -> np.ndarray:
     """Shade the person (thermal maps drawn from ``rng``), post-process and
     screen-composite onto ``frames`` (T, H, W) float32, 8-bit levels; the
     composite in 8-bit levels, same shape."""
-    from .people import PARTS
-
     t, h, w = frames.shape
     eps, temp = thermal_maps(cfg, rng, layers.part, PARTS)
     r, c = layers.box.slices()
@@ -303,14 +308,97 @@ def composite_person(cfg, st, frames: np.ndarray, layers: PersonLayers, rng: np.
     return comp.numpy()
 
 
-def warp_clip(comp: np.ndarray, st, cfg) -> np.ndarray:
+def warp_clip(comp: np.ndarray, st: WorkerState, cfg: Config) -> np.ndarray:
     """Composite frames (T, H, W), 8-bit levels -> the sample (T, height, width) float32 in [0, 1]."""
     return (np.clip(_warp_frames(comp, st, cfg), 0.0, 255.0) * np.float32(1.0 / 255.0)).astype(np.float32, copy=False)
 
 
-def render_sample(cfg, st, rng: np.random.Generator, seed: int, keep_full: bool = False):
-    """One clip: ``(clip float32 (T, H_out, W_out) in [0, 1], label, meta)``;
-    with ``keep_full`` also the full composite frames (T, H, W), 8-bit levels.
+FALL_EVENTS = ("t_onset", "t_leave_quay", "t_cross_edge", "t_water_contact", "t_com_entry")
+"""The events of a fall motion (``MotionClip.events``), the fixed keys of :attr:`SampleMeta.events`."""
+
+
+@dataclasses.dataclass
+class SampleMeta:
+    """What :func:`render_sample` reports about one sample.
+
+    ``label`` 0 / 1 as returned; ``kind`` the motion kind (``"empty"``: no
+    person); ``background_id`` the background clip's id; ``mask`` (T, H, W)
+    float32 in {0, 1}, the person's visible pixels in the full frames (zeros
+    without one); ``box`` (y0, y1, x0, x1) the pixel bounds of the mask over
+    all frames, None when it is empty; ``tries`` the draws it took (see
+    ``dataset.max_resample``); ``visible_px`` the most person pixels inside
+    the warped water region in one frame; ``timings_ms`` milliseconds per
+    stage of :data:`TIMED_STAGES`; ``person_geometry`` of the posed person
+    (None without one); ``body`` the phenotype, ``lod`` the mesh level of
+    detail and ``events`` the motion's event times (seconds from the first
+    frame, :data:`FALL_EVENTS` of a fall) when there is a person. The dataset
+    sets ``seed`` (the generator's entropy ``[seed, split_id, index]``) and
+    ``index``.
+    """
+
+    label: int
+    kind: str
+    background_id: str
+    mask: np.ndarray
+    tries: int
+    visible_px: int
+    timings_ms: dict[str, float]
+    box: tuple[int, int, int, int] | None = None
+    person_geometry: PersonGeometry | None = None
+    body: Phenotype | None = None
+    lod: str | None = None
+    events: dict[str, float] = dataclasses.field(default_factory=dict)
+    seed: tuple[int, ...] | None = None
+    index: int | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        """The fields as a dict that ``torch.utils.data.default_collate`` batches.
+
+        Every key is always there with a value of a fixed type and shape, so
+        clips with and without a person mix in one batch. What is absent is
+        written as: ``box`` int64 (4,) all -1 without a mask; ``person_geometry``
+        ``com_world`` (T, 3) NaN, ``min_z`` NaN, ``left_quay`` False without a
+        person; ``body`` NaN for every phenotype field without a person (and
+        for an unmeasured ``height_m``); ``lod`` ``""`` without a person;
+        ``events`` NaN for each of :data:`FALL_EVENTS` the motion lacks (every
+        one but a fall's); ``seed`` int64 (3,) all -1 and ``index`` -1 when
+        not set by the dataset. ``timings_ms`` holds every stage.
+        """
+        t = self.mask.shape[0]
+        geom = self.person_geometry
+        body = dataclasses.asdict(self.body) if self.body is not None else {}
+        return {
+            "label": int(self.label), "kind": self.kind, "background_id": self.background_id, "mask": self.mask,
+            "box": np.array(self.box if self.box is not None else (-1, -1, -1, -1), np.int64),
+            "tries": int(self.tries), "visible_px": int(self.visible_px),
+            "timings_ms": {k: float(self.timings_ms.get(k, 0.0)) for k in TIMED_STAGES},
+            "person_geometry": {
+                "com_world": geom.com_world if geom is not None else np.full((t, 3), np.nan),
+                "min_z": geom.min_z if geom is not None else math.nan,
+                "left_quay": geom.left_quay if geom is not None else False},
+            "body": {k: math.nan if body.get(k) is None else float(body[k]) for k in _BODY_KEYS},
+            "lod": self.lod or "",
+            "events": {k: float(self.events.get(k, math.nan)) for k in FALL_EVENTS},
+            "seed": np.array(self.seed if self.seed is not None else (-1, -1, -1), np.int64),
+            "index": -1 if self.index is None else int(self.index),
+        }
+
+
+_BODY_KEYS = tuple(f.name for f in dataclasses.fields(Phenotype))
+
+
+def _mask_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
+    """(y0, y1, x0, x1) bounds of the nonzero pixels of ``mask`` (T, H, W) over all frames; None if none."""
+    nz = np.nonzero(mask.any(axis=0))
+    if not len(nz[0]):
+        return None
+    return int(nz[0].min()), int(nz[0].max()) + 1, int(nz[1].min()), int(nz[1].max()) + 1
+
+
+def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: int, keep_full: bool = False):
+    """One clip: ``(clip float32 (T, H_out, W_out) in [0, 1], label, meta)``
+    with ``meta`` a :class:`SampleMeta`; with ``keep_full`` also the full
+    composite frames (T, H, W), 8-bit levels.
 
     Label rule: 1 when the person's mesh centre of mass has left the quay in
     some frame (:func:`person_geometry`) and at least ``dataset.min_visible_px``
@@ -318,9 +406,6 @@ def render_sample(cfg, st, rng: np.random.Generator, seed: int, keep_full: bool 
     A fall draw that misses either is redrawn, at most ``dataset.max_resample``
     times, from the same generator.
     """
-    from .motion import has_left_quay
-    from .people import sample_phenotype
-
     timer = _Timer()
     mc = cfg.motion
     want_fall = bool(rng.uniform() < mc.fall_ratio)
@@ -356,7 +441,7 @@ def render_sample(cfg, st, rng: np.random.Generator, seed: int, keep_full: bool 
         visible_px = 0 if layers is None else visible_water_px(layers, st, cfg)
         if layers is not None:
             timer.lap("render")
-        label = int(geom["left_quay"] and visible_px >= cfg.dataset.min_visible_px)
+        label = int(geom.left_quay and visible_px >= cfg.dataset.min_visible_px)
         if not want_fall or label == 1:
             break
         phen = None  # too small or hidden to see: the next try draws another body too
@@ -373,16 +458,13 @@ def render_sample(cfg, st, rng: np.random.Generator, seed: int, keep_full: bool 
         mask = np.zeros((t, h, w), np.float32)
     clip = warp_clip(comp_np, st, cfg)
     timer.lap("warp")
-    meta = {"label": label, "kind": "empty" if person is None else person.kind, "background_id": bg.clip_id,
-            "mask": mask, "box": None, "tries": tries, "visible_px": visible_px, "person_geometry": geom,
-            "timings_ms": timer.ms}
+    meta = SampleMeta(label=label, kind="empty" if person is None else person.kind, background_id=bg.clip_id,
+                      mask=mask, tries=tries, visible_px=visible_px, timings_ms=timer.ms, person_geometry=geom)
     if person is not None:
-        meta["body"] = dataclasses.asdict(person.phenotype)
-        meta["lod"] = person.lod
-        meta["events"] = dict(getattr(person.motion, "events", {}) or {})
-        nz = np.nonzero(mask.any(axis=0))
-        if len(nz[0]):
-            meta["box"] = (int(nz[0].min()), int(nz[0].max()) + 1, int(nz[1].min()), int(nz[1].max()) + 1)
+        meta.body = person.phenotype
+        meta.lod = person.lod
+        meta.events = dict(person.motion.events)
+        meta.box = _mask_box(mask)
     if keep_full:
         return clip, label, meta, comp_np
     return clip, label, meta

@@ -1,0 +1,64 @@
+"""What a dataset worker builds once and every sample reads: :class:`WorkerState`.
+
+The state holds a GL context (through the renderer), the body model and
+caches, so it is built lazily inside each loader worker process and never
+pickled; :func:`~thermalsynth_torch.sample.render_sample` takes it with the
+sample's own generator.
+"""
+from __future__ import annotations
+
+import collections
+import dataclasses
+import os
+
+import numpy as np
+
+from .backgrounds import make_background_source
+from .backgrounds.base import BackgroundClip, BackgroundSource
+from .config import Config
+from .people import BodyModel
+from .postprocess import ForegroundPipeline
+from .render import RenderMesh
+from .scene import HarbourScene
+from .shader import ThermalShader
+from .warp import water_homography
+
+
+def occluder_meshes(scene: HarbourScene) -> list[RenderMesh]:
+    """The scene's static occluders as render meshes (black: they only hide)."""
+    return [RenderMesh.solid(m.vertices, m.faces, (0.0, 0.0, 0.0), m.label, m.name) for m in scene.meshes]
+
+
+@dataclasses.dataclass
+class WorkerState:
+    """Per-process state of the sample pipeline.
+
+    ``scene``: camera, quay and occluders; ``source``: the background clips;
+    ``body``: the parametric body model; ``shader`` and ``pipeline``: the
+    thermal shader and the post-processing (blur, noise, JPEG, composite);
+    ``homography``: (3, 3) float64, frame pixels -> warped-sample pixels;
+    ``occluders``: the scene's occluders as render meshes; ``bg_cache``:
+    background index -> clip, least recently used first (at most
+    ``dataset.background_cache`` entries); ``pid``: the process that built
+    it (a forked child must build its own).
+    """
+
+    scene: HarbourScene
+    source: BackgroundSource
+    body: BodyModel
+    shader: ThermalShader
+    pipeline: ForegroundPipeline
+    homography: np.ndarray
+    occluders: list[RenderMesh]
+    bg_cache: collections.OrderedDict[int, BackgroundClip]
+    pid: int
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> WorkerState:
+        """Build the state in this process (no GL context yet: the renderer opens it at the first render)."""
+        scene = HarbourScene.from_config(cfg)
+        return cls(scene=scene, source=make_background_source(cfg), body=BodyModel(),
+                   shader=ThermalShader.from_config(cfg.shader),
+                   pipeline=ForegroundPipeline.from_config(cfg.postprocess),
+                   homography=water_homography(cfg.warp.polygon, cfg.warp.height, cfg.warp.width),
+                   occluders=occluder_meshes(scene), bg_cache=collections.OrderedDict(), pid=os.getpid())
