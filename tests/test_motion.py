@@ -7,12 +7,26 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from thermalsynth_torch import motion as M
-from thermalsynth_torch.motion.pose import rot_xy
 from thermalsynth_torch.motion import (
-    FALL_KINDS, IN_WATER_KINDS, JOINTS, KEYPOINTS, MOTION_KINDS, MOTION_LABELS, NO_FALL_KINDS,
-    SIT_EDGE_HANGING_KEYPOINTS, MotionParams, com_world, has_left_quay, keypoints_world, min_body_z,
-    quay_penetration, sample_kind, sample_motion, stick_figure,
+    FALL_KINDS,
+    IN_WATER_KINDS,
+    JOINTS,
+    KEYPOINTS,
+    MOTION_KINDS,
+    MOTION_LABELS,
+    NO_FALL_KINDS,
+    SIT_EDGE_HANGING_KEYPOINTS,
+    MotionParams,
+    com_world,
+    has_left_quay,
+    keypoints_world,
+    min_body_z,
+    quay_penetration,
+    sample_kind,
+    sample_motion,
+    stick_figure,
 )
+from thermalsynth_torch.motion.pose import rot_xy
 
 KI = {k: i for i, k in enumerate(KEYPOINTS)}
 FEET = [KI[k] for k in ("l_heel", "l_toe", "r_heel", "r_toe")]

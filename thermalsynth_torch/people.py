@@ -103,11 +103,25 @@ import numpy as np
 import torch
 
 # The pose convention is shared with the motions: one definition of the joints,
-# the rest-pose arm angles and the sign helpers.
-from .motion import (ARM_HANG_DEG, ELBOW_REST_DEG, JOINTS, elbow_bend, hip_flex, knee_bend,  # noqa: F401
-                     shoulder_abduct, shoulder_flex, spine_bend)
+# the rest-pose arm angles, the sign helpers, pose validation and rotations.
+from .motion.pose import (  # noqa: F401
+    ARM_HANG_DEG,
+    ELBOW_REST_DEG,
+    JOINTS,
+    Pose,
+    elbow_bend,
+    hip_flex,
+    knee_bend,
+    pose_to_array,
+    rotation_between,
+    rotvec_to_matrix,
+    shoulder_abduct,
+    shoulder_flex,
+    spine_bend,
+)
 
-Pose = dict[str, tuple[float, float, float]]
+pose_array = pose_to_array
+"""Validate a :data:`Pose` -> (len(JOINTS), 3) float64 rotation vectors (``motion.pose.pose_to_array``)."""
 
 PARTS: tuple[str, ...] = (
     "head", "torso", "upper_arm", "lower_arm", "hand", "upper_leg", "lower_leg", "foot",
@@ -300,32 +314,6 @@ def sample_phenotype(
     return (BodyModel() if body is None else body).measure(phenotype)
 
 
-# --------------------------------------------------------------------------- poses
-
-
-def pose_array(pose: Mapping[str, Sequence[float]]) -> np.ndarray:
-    """Validate a :data:`Pose` -> (len(JOINTS), 3) float64 rotation vectors (zeros where absent)."""
-    if not isinstance(pose, Mapping):
-        raise TypeError(f"a pose must be a dict joint -> rotation vector, got {type(pose).__name__}")
-    out = np.zeros((len(JOINTS), 3))
-    for name, rotvec in pose.items():
-        if name not in JOINTS:
-            raise ValueError(f"unknown joint {name!r}; known joints: {', '.join(JOINTS)}")
-        try:
-            vec = np.asarray(rotvec, dtype=np.float64)
-        except (TypeError, ValueError) as err:
-            raise ValueError(f"joint {name!r}: rotation vector must be 3 numbers, got {rotvec!r}") from err
-        if vec.shape != (3,):
-            raise ValueError(
-                f"joint {name!r}: rotation vector must have length 3 (axis-angle, radians), "
-                f"got shape {vec.shape}"
-            )
-        if not np.all(np.isfinite(vec)):
-            raise ValueError(f"joint {name!r}: rotation vector must be finite, got {rotvec!r}")
-        out[JOINTS.index(name)] = vec
-    return out
-
-
 # --------------------------------------------------------------------------- meshes
 
 
@@ -372,13 +360,6 @@ def _anny_topology(lod: str) -> str:
 # several BodyModel objects in one process share the same (large) model.
 _MODELS: dict[tuple[str, str], "_LodModel"] = {}
 _MODELS_LOCK = threading.Lock()
-
-
-def _rotvec_to_rotmat(rotvec: torch.Tensor) -> torch.Tensor:
-    """(..., 3) axis-angle -> (..., 3, 3) rotation matrices (Rodrigues)."""
-    import roma
-
-    return roma.rotvec_to_rotmat(rotvec)
 
 
 class _RestBody:
@@ -496,7 +477,7 @@ class _LodModel:
         batch = rotvecs.shape[0]
         nbones = len(self.bone_labels)
         local = rest.default_rot.expand(batch, nbones, 3, 3).clone()
-        user = _rotvec_to_rotmat(torch.as_tensor(rotvecs, dtype=self.dtype, device=self.device))
+        user = torch.as_tensor(rotvec_to_matrix(rotvecs), dtype=self.dtype, device=self.device)
         idx = self.joint_bones
         # A body-frame rotation at joint c, for a chain whose parents carry the
         # default (arms-down) rotation A_p, is A_p^T R A_p in the rest frame the
@@ -569,23 +550,6 @@ def _face_parts(faces: np.ndarray, vertex_part: np.ndarray) -> np.ndarray:
     return np.where(b == c, b, a).astype(np.int8)
 
 
-def _rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Smallest rotation matrix taking direction ``u`` to direction ``v``."""
-    u = u / np.linalg.norm(u)
-    v = v / np.linalg.norm(v)
-    axis = np.cross(u, v)
-    s, c = np.linalg.norm(axis), float(np.dot(u, v))
-    if s < 1e-12:
-        return np.eye(3)
-    return _axis_angle(axis / s, math.atan2(s, c))
-
-
-def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rotation matrix of ``angle`` rad about unit ``axis`` (Rodrigues)."""
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * (k @ k)
-
-
 def _arms_down_rotations(heads: np.ndarray, bone: dict[str, int], nbones: int) -> np.ndarray:
     """(J, 3, 3) local rotations turning anny's A-pose into the arms-down rest pose.
 
@@ -603,10 +567,10 @@ def _arms_down_rotations(heads: np.ndarray, bone: dict[str, int], nbones: int) -
         bend = math.atan2(np.linalg.norm(hinge), float(np.dot(upper, fore)))
         if np.linalg.norm(hinge) > 1e-9:
             hinge /= np.linalg.norm(hinge)
-            rots[bone[f"lowerarm01.{side}"]] = _axis_angle(hinge, math.radians(ELBOW_REST_DEG) - bend)
+            rots[bone[f"lowerarm01.{side}"]] = rotvec_to_matrix(hinge * (math.radians(ELBOW_REST_DEG) - bend))
         hang = math.radians(ARM_HANG_DEG)
         target = np.array([out_x * math.sin(hang), 0.0, -math.cos(hang)])
-        rots[bone[f"upperarm01.{side}"]] = _rotation_between(upper, target)
+        rots[bone[f"upperarm01.{side}"]] = rotation_between(upper, target)
     return rots
 
 

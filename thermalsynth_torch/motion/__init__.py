@@ -71,7 +71,7 @@ to draw the spacing per clip (e.g. ``(1/30, 0.2)``).
 from __future__ import annotations
 
 import functools
-from typing import Callable, Mapping
+from collections.abc import Callable, Mapping
 
 import numpy as np
 
@@ -79,13 +79,41 @@ from .falls import Jump, SlipBackwards, StumbleSideways, TripTopple
 from .gait import Empty, Stand, Walk
 from .geometry import com_world, has_left_quay, keypoints_world, min_body_z, off_quay, quay_penetration
 from .params import (
-    FALL_KINDS, FALL_PHASES, IN_WATER_KINDS, LABEL_NAMES, MOTION_KINDS, MOTION_LABELS, NO_FALL_KINDS, Motion,
-    MotionClip, MotionParams, uniform, uniform_in,
+    FALL_KINDS,
+    FALL_PHASES,
+    IN_WATER_KINDS,
+    LABEL_NAMES,
+    MOTION_KINDS,
+    MOTION_LABELS,
+    NO_FALL_KINDS,
+    Motion,
+    MotionClip,
+    MotionParams,
+    uniform,
+    uniform_in,
 )
 from .pose import (
-    ARM_HANG_DEG, ELBOW_REST_DEG, JOINTS, Pose, ankle_flex, array_to_pose, compose, elbow_bend, hip_abduct, hip_flex,
-    knee_bend, matrix_to_rotvec, pose_to_array, rest_pose, rotvec_to_matrix, shoulder_abduct, shoulder_flex,
-    spine_bend, spine_side_bend, spine_twist, yaw_facing,
+    ARM_HANG_DEG,
+    ELBOW_REST_DEG,
+    JOINTS,
+    Pose,
+    ankle_flex,
+    array_to_pose,
+    compose,
+    elbow_bend,
+    hip_abduct,
+    hip_flex,
+    knee_bend,
+    matrix_to_rotvec,
+    pose_to_array,
+    rest_pose,
+    rotvec_to_matrix,
+    shoulder_abduct,
+    shoulder_flex,
+    spine_bend,
+    spine_side_bend,
+    spine_twist,
+    yaw_facing,
 )
 from .quayside import SIT_EDGE_HANGING_KEYPOINTS, Lean, Sit, Swim
 from .skeleton import COM_HEIGHT_FRACTION, FOOT_KEYPOINTS, KEYPOINTS, SEGMENT_FRACTIONS, check_height, stick_figure

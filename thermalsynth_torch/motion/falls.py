@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -34,8 +34,24 @@ from .flight import Ballistic, Fall
 from .gait import Gait, IdlePose, leg_ik
 from .params import MotionParams, draw_arm, uniform, uniform_in
 from .pose import (
-    JOINT_INDEX, Wiggle, ankle_flex, arm, array_to_pose, blend, hip_flex, knee_bend, leg, other_side, pose_from, rot_x,
-    rot_z, rotvec_to_matrix, smoothstep, spine_bend, spine_side_bend, yaw_facing,
+    JOINT_INDEX,
+    Wiggle,
+    ankle_flex,
+    arm,
+    array_to_pose,
+    blend,
+    hip_flex,
+    knee_bend,
+    leg,
+    other_side,
+    pose_from,
+    rot_x,
+    rot_z,
+    rotvec_to_matrix,
+    smoothstep,
+    spine_bend,
+    spine_side_bend,
+    yaw_facing,
 )
 from .quayside import facing_water_yaw
 from .skeleton import KEYPOINT_INDEX, LEG_FRACTION, REST_KEYPOINTS, SEGMENT_FRACTIONS, com_body, forward_kinematics

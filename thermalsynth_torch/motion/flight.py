@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable, Protocol
+from collections.abc import Callable
+from typing import Protocol
 
 import numpy as np
 
 from .geometry import penetration
-from .params import Motion, MotionParams, State, uniform, uniform_in
+from .params import Motion, MotionParams, State, uniform_in
 from .pose import blend, matrix_to_rotvec, rot_x, rot_z, rotvec_to_matrix, smoothstep, yaw_facing
 from .quayside import TreadPose
 from .skeleton import com_body, forward_kinematics

@@ -4,18 +4,33 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
 from .geometry import wall_x
 from .params import Motion, MotionParams, State, draw_arm, uniform, uniform_in
 from .pose import (
-    JOINT_INDEX, Wiggle, arm, compose, leg, pose_from, rot_x, rot_z, shoulder_abduct, shoulder_flex, spine_bend,
+    JOINT_INDEX,
+    Wiggle,
+    arm,
+    compose,
+    leg,
+    pose_from,
+    rot_x,
+    rot_z,
+    shoulder_abduct,
+    shoulder_flex,
+    spine_bend,
     yaw_facing,
 )
 from .skeleton import (
-    HIP_FRACTION, KEYPOINT_INDEX, SEGMENT_FRACTIONS, com_body, forward_kinematics, ground_origin,
+    HIP_FRACTION,
+    KEYPOINT_INDEX,
+    SEGMENT_FRACTIONS,
+    com_body,
+    forward_kinematics,
+    ground_origin,
 )
 
 SIT_EDGE_HANGING_KEYPOINTS: tuple[str, ...] = tuple(

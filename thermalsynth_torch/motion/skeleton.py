@@ -14,7 +14,7 @@ the ballistic flight of :mod:`.flight` is exact for this point.
 from __future__ import annotations
 
 import math
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
