@@ -19,7 +19,7 @@ import torch
 from .backgrounds.base import BackgroundClip
 from .camera import PinholeCamera, projected_box
 from .config import Config
-from .motion import MotionClip, MotionParams, has_left_quay, keypoints_world, sample_motion
+from .motion import MotionClip, MotionParams, com_world, has_left_quay, keypoints_world, sample_motion
 from .people import PARTS, Phenotype, choose_lod, sample_phenotype
 from .render import RenderMesh, get_worker_renderer
 from .roi import JPEG_ALIGN, Box, align_box
@@ -233,10 +233,12 @@ def _draw_kind(rng: np.random.Generator, mc, want_fall: bool) -> str:
 
 @dataclasses.dataclass
 class PersonGeometry:
-    """Mesh-based geometry of a posed person: ``com_world`` (T, 3) float64,
-    the vertex mean per frame, metres; ``min_z`` the lowest vertex of any
-    frame, metres; ``left_quay``: some frame has the centre of mass beyond the
-    edge (X < 0) and below the quay level (Z < 0), the label's rule."""
+    """Where a posed person is: ``com_world`` (T, 3) float64, the centre of
+    mass per frame, metres (the motion's, :func:`~thermalsynth_torch.motion.com_world`);
+    ``min_z`` the lowest mesh vertex of any frame, metres; ``left_quay``:
+    some frame has the centre of mass beyond the edge (X < 0) and below the
+    quay level (Z < 0), the label's rule
+    (:func:`~thermalsynth_torch.motion.has_left_quay`)."""
 
     com_world: np.ndarray
     min_z: float
@@ -244,11 +246,9 @@ class PersonGeometry:
 
 
 def person_geometry(person: Person) -> PersonGeometry:
-    """The :class:`PersonGeometry` of ``person``'s world vertices."""
-    com = np.stack([v.mean(axis=0) for v in person.vertices_world]).astype(np.float64)
+    """The :class:`PersonGeometry` of ``person`` (its motion and its world vertices)."""
     min_z = float(min(v[:, 2].min() for v in person.vertices_world))
-    left = bool(((com[:, 0] < 0.0) & (com[:, 2] < 0.0)).any())
-    return PersonGeometry(com, min_z, left)
+    return PersonGeometry(com_world(person.motion), min_z, has_left_quay(person.motion))
 
 
 @dataclasses.dataclass
@@ -400,11 +400,14 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
     with ``meta`` a :class:`SampleMeta`; with ``keep_full`` also the full
     composite frames (T, H, W), 8-bit levels.
 
-    Label rule: 1 when the person's mesh centre of mass has left the quay in
-    some frame (:func:`person_geometry`) and at least ``dataset.min_visible_px``
-    person pixels fall inside the warped water region in some frame; else 0.
-    A fall draw that misses either is redrawn, at most ``dataset.max_resample``
-    times, from the same generator.
+    Label rule: 1 when the person's centre of mass has left the quay in some
+    frame (:func:`~thermalsynth_torch.motion.has_left_quay`: beyond the edge
+    and below the quay level) and at least ``dataset.min_visible_px`` person
+    pixels fall inside the warped water region in some frame; else 0. A fall
+    draw that misses either is redrawn, at most ``dataset.max_resample``
+    times, from the same generator. The first half of the rule needs only
+    the motion, so a fall motion that fails it is redrawn before the body is
+    skinned and rendered.
     """
     timer = _Timer()
     mc = cfg.motion
@@ -429,9 +432,9 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
         motion = _draw_motion(cfg, rng, kind, phen)
         if want_fall and tries < cfg.dataset.max_resample and (
                 not has_left_quay(motion) or stick_figure_submerged(motion, cfg.scene.drop_m)):
-            # Nothing of a fall to see (the stick figure never leaves the quay,
-            # or is under the surface in every frame): redraw the motion (the
-            # body is not to blame) before paying for skinning and rendering.
+            # Nothing of a fall to see (it never leaves the quay, or is under
+            # the surface in every frame): redraw the motion (the body is not
+            # to blame) before paying for skinning and rendering.
             timer.lap("motion_and_body")
             continue
         person = _pose_person(cfg, st, kind, phen, motion)
