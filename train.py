@@ -3,7 +3,8 @@
     python train.py --config configs/paper_alexnet.yaml [section.key=value ...] [--resume runs/x/last.pt]
     torchrun --nproc_per_node N train.py --config ...      # DDP (nccl on GPU, gloo on CPU)
 
-See thermalsynth_torch/train.py for the stream, the checkpoint format and resume.
+See thermalsynth_torch/trainer.py for the stream and resume, thermalsynth_torch/checkpoint.py for the
+checkpoint format; ``python -m thermalsynth_torch.train`` is the same command.
 """
 import os
 import sys
