@@ -18,11 +18,11 @@ from thermalsynth_torch.motion import (
     SIT_EDGE_HANGING_KEYPOINTS,
     MotionParams,
     com_world,
+    draw_kind,
     has_left_quay,
     keypoints_world,
     min_body_z,
     quay_penetration,
-    sample_kind,
     sample_motion,
     stick_figure,
 )
@@ -110,7 +110,7 @@ def test_only_the_given_generator_is_used():
     before = np.random.get_state()[1].copy()
     for kind in MOTION_KINDS:
         _clip(kind, 1)
-    sample_kind(np.random.default_rng(0))
+    draw_kind(np.random.default_rng(0), False, FALL_KINDS, NO_FALL_KINDS, 0.2)
     assert np.array_equal(np.random.get_state()[1], before)
 
 
@@ -493,20 +493,23 @@ def test_rotation_helpers():
 # --------------------------------------------------------------------------- sampling kinds and errors
 
 
-def test_sample_kind_groups_and_weights():
+def test_draw_kind_groups_and_empty_share():
+    quay = tuple(k for k in NO_FALL_KINDS if k != "empty")
     rng = np.random.default_rng(0)
-    draws = [sample_kind(rng) for _ in range(2000)]
-    share = np.mean([d in FALL_KINDS for d in draws])
-    assert 0.45 < share < 0.55 and set(draws) == set(FALL_KINDS) | set(NO_FALL_KINDS)
-    assert {sample_kind(rng, 1.0) for _ in range(200)} <= set(FALL_KINDS)
-    assert {sample_kind(rng, 0.0) for _ in range(200)} <= set(NO_FALL_KINDS)
-    assert {sample_kind(rng, 0.5, in_water_ratio=1.0) for _ in range(20)} == {"swim"}
-    p = MotionParams(kind_weights=(("empty", 0.0), ("walk", 0.0)))
-    assert {"empty", "walk"}.isdisjoint({sample_kind(rng, 0.0, p) for _ in range(300)})
-    with pytest.raises(ValueError, match="fall_ratio"):
-        sample_kind(rng, 1.5)
-    with pytest.raises(ValueError, match="kind_weights"):
-        MotionParams(kind_weights=(("flying", 1.0),))
+    falls = [draw_kind(rng, True, FALL_KINDS, quay, 0.2) for _ in range(2000)]
+    assert set(falls) == set(FALL_KINDS)
+    counts = np.array([falls.count(k) for k in FALL_KINDS])
+    assert np.all(np.abs(counts / 2000 - 1 / len(FALL_KINDS)) < 0.04)  # uniform; 4 sigma is 0.036
+    no_falls = [draw_kind(rng, False, FALL_KINDS, quay, 0.2) for _ in range(2000)]
+    assert set(no_falls) == set(quay) | {"empty"}
+    assert abs(no_falls.count("empty") / 2000 - 0.2) < 0.036  # 4 sigma of a binomial share
+    assert "empty" not in {draw_kind(rng, False, FALL_KINDS, quay, 0.0) for _ in range(300)}
+    assert {draw_kind(rng, False, FALL_KINDS, quay, 1.0) for _ in range(50)} == {"empty"}
+    assert {draw_kind(rng, False, FALL_KINDS, (), 0.0) for _ in range(50)} == {"empty"}
+    assert {draw_kind(rng, False, FALL_KINDS, ("walk",), 0.0) for _ in range(50)} == {"walk"}
+    a, b = np.random.default_rng(5), np.random.default_rng(5)
+    assert ([draw_kind(a, i % 2 == 0, FALL_KINDS, quay, 0.2) for i in range(40)]
+            == [draw_kind(b, i % 2 == 0, FALL_KINDS, quay, 0.2) for i in range(40)])
 
 
 def test_unknown_kind_names_it_and_lists_the_known_ones():
@@ -646,6 +649,6 @@ def test_doctests():
 
     from thermalsynth_torch.motion import pose, skeleton
 
-    for mod in (pose, skeleton):
+    for mod in (M, pose, skeleton):
         result = doctest.testmod(mod)
         assert result.attempted > 0 and result.failed == 0, mod.__name__

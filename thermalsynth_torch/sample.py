@@ -19,7 +19,7 @@ import torch
 from .backgrounds.base import BackgroundClip
 from .camera import PinholeCamera, projected_box
 from .config import Config
-from .motion import MotionClip, MotionParams, com_world, has_left_quay, keypoints_world, sample_motion
+from .motion import MotionClip, MotionParams, com_world, draw_kind, has_left_quay, keypoints_world, sample_motion
 from .people import PARTS, Phenotype, choose_lod, sample_phenotype
 from .render import RenderMesh, get_worker_renderer
 from .roi import JPEG_ALIGN, Box, align_box
@@ -223,14 +223,6 @@ class _Timer:
         self._t = now
 
 
-def _draw_kind(rng: np.random.Generator, mc, want_fall: bool) -> str:
-    if want_fall:
-        return str(rng.choice(mc.fall_kinds))
-    if rng.uniform() < mc.empty_ratio or not mc.no_fall_kinds:
-        return "empty"
-    return str(rng.choice(mc.no_fall_kinds))
-
-
 @dataclasses.dataclass
 class PersonGeometry:
     """Where a posed person is: ``com_world`` (T, 3) float64, the centre of
@@ -423,7 +415,7 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
     label, visible_px, tries = 0, 0, 0
     while True:
         tries += 1
-        kind = _draw_kind(rng, mc, want_fall)
+        kind = draw_kind(rng, want_fall, mc.fall_kinds, mc.no_fall_kinds, mc.empty_ratio)
         if kind == "empty":
             person, layers = None, None
             break

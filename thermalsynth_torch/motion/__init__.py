@@ -71,7 +71,7 @@ to draw the spacing per clip (e.g. ``(1/30, 0.2)``).
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -204,33 +204,36 @@ def sample_motion(kind: str, rng: np.random.Generator, params: MotionParams | No
                       person_present=motion.person_present, info=dict(motion.info))
 
 
-def sample_kind(rng: np.random.Generator, fall_ratio: float = 0.5, params: MotionParams | None = None,
-                in_water_ratio: float = 0.0) -> str:
-    """Draw a kind: "swim" with probability ``in_water_ratio``, else a fall kind with probability
-    ``fall_ratio``, else a no-fall kind; within a group by ``params.kind_weights``."""
-    p = MotionParams() if params is None else params
-    for name, v in (("fall_ratio", fall_ratio), ("in_water_ratio", in_water_ratio)):
-        if not (isinstance(v, (int, float)) and 0.0 <= v <= 1.0):
-            raise ValueError(f"{name} must be in [0, 1], got {v!r}")
-    u = rng.uniform()
-    if u < in_water_ratio:
-        group = IN_WATER_KINDS
-    elif rng.uniform() < fall_ratio:
-        group = FALL_KINDS
-    else:
-        group = NO_FALL_KINDS
-    w = np.array([p.kind_weight(k) for k in group])
-    if w.sum() <= 0:
-        raise ValueError(f"MotionParams.kind_weights gives zero weight to every kind of {group}")
-    return str(group[int(rng.choice(len(group), p=w / w.sum()))])
+def draw_kind(rng: np.random.Generator, want_fall: bool, fall_kinds: Sequence[str], no_fall_kinds: Sequence[str],
+              empty_ratio: float) -> str:
+    """The motion kind of one clip, the dataset's only kind draw.
+
+    Whether the clip is a fall is drawn by the caller (``rng.uniform() <
+    fall_ratio``, once per clip), so that a fall draw redrawn after an
+    invisible try stays a fall. ``want_fall``: one of ``fall_kinds``,
+    uniformly. Otherwise ``"empty"`` (no person) with probability
+    ``empty_ratio`` (in [0, 1]; one ``rng.uniform()`` is always drawn) or when
+    ``no_fall_kinds`` is empty, else one of ``no_fall_kinds``, uniformly.
+
+    >>> draw_kind(np.random.default_rng(0), True, ("trip_topple",), ("walk",), 0.2)
+    'trip_topple'
+    >>> draw_kind(np.random.default_rng(0), False, ("trip_topple",), (), 0.0)
+    'empty'
+    """
+    if want_fall:
+        return str(rng.choice(fall_kinds))
+    if rng.uniform() < empty_ratio or not no_fall_kinds:
+        return "empty"
+    return str(rng.choice(no_fall_kinds))
 
 
 __all__ = [
     "ARM_HANG_DEG", "BUILDERS", "COM_HEIGHT_FRACTION", "ELBOW_REST_DEG", "FALL_KINDS", "FALL_PHASES",
     "FOOT_KEYPOINTS", "IN_WATER_KINDS", "JOINTS", "KEYPOINTS", "LABEL_NAMES", "MOTION_KINDS", "MOTION_LABELS",
-    "NO_FALL_KINDS", "SEGMENT_FRACTIONS", "SIT_EDGE_HANGING_KEYPOINTS", "Motion", "MotionClip", "MotionParams",
-    "Pose", "ankle_flex", "array_to_pose", "com_world", "compose", "elbow_bend", "has_left_quay", "hip_abduct",
-    "hip_flex", "keypoints_world", "knee_bend", "matrix_to_rotvec", "min_body_z", "off_quay", "pose_to_array",
-    "quay_penetration", "rest_pose", "rotvec_to_matrix", "sample_kind", "sample_motion", "shoulder_abduct",
-    "shoulder_flex", "spine_bend", "spine_side_bend", "spine_twist", "stick_figure", "yaw_facing",
+    "Motion", "MotionClip", "MotionParams", "NO_FALL_KINDS", "Pose", "SEGMENT_FRACTIONS",
+    "SIT_EDGE_HANGING_KEYPOINTS", "ankle_flex", "array_to_pose", "com_world", "compose", "draw_kind", "elbow_bend",
+    "has_left_quay", "hip_abduct", "hip_flex", "keypoints_world", "knee_bend", "matrix_to_rotvec", "min_body_z",
+    "off_quay", "pose_to_array", "quay_penetration", "rest_pose", "rotvec_to_matrix", "sample_motion",
+    "shoulder_abduct", "shoulder_flex", "spine_bend", "spine_side_bend", "spine_twist", "stick_figure",
+    "yaw_facing",
 ]

@@ -78,8 +78,7 @@ class MotionParams:
     are (X < 0); ``swim_speed_range_m_s``: breaststroke speed along the quay.
     Default phase weights, 3 frames at 0.04 s: "start" clips keep the COM
     above the quay level (``has_left_quay`` False), about half of "mid_air"
-    ones and all "splash" ones have left it. ``kind_weights``: ``((kind,
-    weight), ...)`` for ``sample_kind`` (unnamed kinds weigh 1).
+    ones and all "splash" ones have left it.
 
     :meth:`from_config` builds it from the configuration tree.
     """
@@ -112,7 +111,6 @@ class MotionParams:
     water_stop_time_range_s: tuple[float, float] = (0.25, 0.45)
     swim_x_range_m: tuple[float, float] = (-8.0, -1.0)
     swim_speed_range_m_s: tuple[float, float] = (0.3, 0.8)
-    kind_weights: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         def positive(name: str) -> None:
@@ -141,10 +139,6 @@ class MotionParams:
         if (len(w) != len(FALL_PHASES) or any(not math.isfinite(x) or x < 0 for x in w) or sum(w) <= 0):
             raise ValueError(f"MotionParams.fall_phase_weights must be {len(FALL_PHASES)} weights >= 0 "
                              f"with a positive sum (for {FALL_PHASES}), got {w!r}")
-        for item in self.kind_weights:
-            if len(item) != 2 or item[0] not in MOTION_KINDS or not (item[1] >= 0 and math.isfinite(item[1])):
-                raise ValueError(f"MotionParams.kind_weights: bad entry {item!r}; want (kind, weight >= 0) "
-                                 f"with kind one of {', '.join(MOTION_KINDS)}")
 
     @classmethod
     def from_config(cls, motion: MotionConfig, scene: SceneConfig | None = None, **overrides: Any) -> MotionParams:
@@ -160,9 +154,6 @@ class MotionParams:
                           quay_y_range=tuple(scene.quay_y_range))
         kwargs.update(overrides)
         return cls(**kwargs)
-
-    def kind_weight(self, kind: str) -> float:
-        return float(dict(self.kind_weights).get(kind, 1.0))
 
 
 SPAN_BOUNDS: dict[str, tuple[float, float]] = {
