@@ -40,3 +40,13 @@ train:
   log_every: 10
 dataset:
   epoch_size: 10000
+# The embedded default made to stand in for real footage (issues 13/14): the
+# same scene as configs/default.yaml.
+shader:
+  gain: 0.3
+background:
+  frame_interval_s: 0.04
+people:
+  contrast_range: [0.5, 2.0]
+sensor:
+  enabled: true

@@ -86,10 +86,43 @@ class PostprocessConfig:
 class BackgroundConfig:
     """Where background clips come from (paper section 3.1)."""
 
-    source: str = _f("procedural", choices=("procedural", "folder", "ltd"), doc="background source kind")
-    path: str | None = _f(None, doc="folder of frames (folder) or extracted cache (ltd)")
+    source: str = _f("procedural", choices=("procedural", "folder", "stills", "ltd"),
+                     doc="background source kind (stills: every image of a folder is one clip, repeated T times)")
+    path: str | None = _f(None, doc="folder of frames (folder, stills) or extracted cache (ltd)")
     n_clips: int = _f(256, gt=0, doc="number of procedural clips")
+    frame_interval_s: float = _f(1.0, gt=0.0, le=10.0,
+                                 doc="seconds between procedural frames: 1 = the paper's 1 FPS medians, "
+                                     "0.04 = consecutive frames of the 25 FPS video the real test sets are cut from")
     seed: int = _f(0, ge=0, doc="seed of the procedural backgrounds")
+
+
+@dataclasses.dataclass(frozen=True)
+class SensorConfig:
+    """What the real camera adds to the whole clip (``thermalsynth_torch.sensor``):
+    shake and drift of the frame, automatic-gain breathing, tone, sensor and
+    fixed-pattern noise, blur and compression. Off (``enabled: false``) it
+    draws nothing and changes nothing (the paper presets). Every range is
+    ``[min, max]``, drawn uniformly per clip (gamma log-uniformly)."""
+
+    enabled: bool = _f(False, doc="apply the sensor model to every clip")
+    still_ratio: float = _f(0.25, ge=0.0, le=1.0, doc="share of clips with no shake at all")
+    pointing_px: float = _f(1.5, ge=0.0, le=20.0,
+                            doc="pointing offset shared by a clip's frames, uniform in +-this, pixels per axis")
+    drift_px: float = _f(0.3, ge=0.0, le=10.0, doc="steady drift, uniform in +-this per frame, pixels per axis")
+    jitter_px: float = _f(0.6, ge=0.0, le=10.0,
+                          doc="per-frame shake: Gaussian, std uniform in [0, this], pixels per axis")
+    gain_jitter: float = _f(0.02, ge=0.0, le=0.5, doc="automatic-gain breathing: relative gain std per frame")
+    offset_jitter: float = _f(2.0, ge=0.0, le=50.0, doc="automatic-gain breathing: offset std per frame, 8-bit levels")
+    brightness: tuple = _f((-12.0, 12.0), range=True, ge=-128.0, le=128.0, doc="clip brightness offset, 8-bit levels")
+    contrast: tuple = _f((0.8, 1.25), range=True, gt=0.0, le=4.0, doc="clip contrast about level 128")
+    gamma: tuple = _f((0.8, 1.25), range=True, gt=0.0, le=4.0, doc="clip display gamma (log-uniform)")
+    noise_sigma: tuple = _f((0.5, 4.0), range=True, ge=0.0, le=64.0,
+                            doc="temporal sensor noise std, 8-bit levels, new in every frame")
+    fpn_sigma: tuple = _f((0.0, 1.5), range=True, ge=0.0, le=64.0,
+                          doc="fixed-pattern noise (column and row offsets) std, 8-bit levels")
+    blur_sigma: tuple = _f((0.0, 0.7), range=True, ge=0.0, le=5.0, doc="optics blur std, pixels of the crop")
+    jpeg_ratio: float = _f(0.5, ge=0.0, le=1.0, doc="share of clips compressed by the recorder")
+    jpeg_quality: tuple = _f((40.0, 95.0), range=True, ge=1.0, le=100.0, doc="recorder JPEG quality range")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -158,6 +191,9 @@ class PeopleConfig:
                                     doc="[min, max] clothing emissivity (cotton 0.95; textiles 0.7-0.83)")
     skin_emissivity: float = _f(0.95, ge=0.0, le=1.0, doc="Table 1 human skin")
     lod: str = _f("auto", doc="mesh level of detail: auto (by projected size) or a topology name")
+    contrast_range: tuple = _f((1.0, 1.0), range=True, gt=0.0, le=20.0,
+                               doc="[min, max] per-clip multiplier of the shader gain G (log-uniform): people from "
+                                   "faint to saturated; [1, 1] draws nothing")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -260,6 +296,10 @@ class EvalConfig:
                                           doc="pick the threshold reaching this sensitivity on val")
     stride: int = _f(1, ge=1, doc="frames between three-frame stacks of a sequence")
     batch_size: int = _f(64, ge=1, doc="clips per forward pass")
+    real_backgrounds: str | None = _f(None, doc="folder of real stills: after training, score the test split "
+                                                "composited onto them, still and shaken "
+                                                "(thermalsynth_torch.realeval); null: skip")
+    real_samples: int = _f(1000, ge=1, doc="test-split samples per real-background condition")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -280,6 +320,7 @@ class Config:
     postprocess: PostprocessConfig = _f(factory=PostprocessConfig)
     background: BackgroundConfig = _f(factory=BackgroundConfig)
     warp: WarpConfig = _f(factory=WarpConfig)
+    sensor: SensorConfig = _f(factory=SensorConfig)
     clip: ClipConfig = _f(factory=ClipConfig)
     scene: SceneConfig = _f(factory=SceneConfig)
     people: PeopleConfig = _f(factory=PeopleConfig)

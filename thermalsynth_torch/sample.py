@@ -24,6 +24,7 @@ from .people import PARTS, Phenotype, choose_lod, sample_phenotype
 from .render import RenderMesh, get_worker_renderer
 from .roi import JPEG_ALIGN, Box, align_box
 from .scene import HarbourScene
+from .sensor import SensorParams, apply_sensor, shaken_homographies
 from .shader import MATERIAL_EMISSIVITY, PAPER_BODY_TEMPERATURE_K
 from .warp import water_warp, water_warp_opencv
 from .worker import WorkerState, occluder_meshes  # noqa: F401  (occluder_meshes: re-exported, it lived here)
@@ -86,6 +87,16 @@ def thermal_maps(cfg: Config, rng: np.random.Generator, part: np.ndarray, parts:
     eps = np.where(skin, pc.skin_emissivity, cloth_e).astype(np.float32)
     temp = np.where(skin, pc.skin_temperature_k, cloth_t).astype(np.float32)
     return eps, temp
+
+
+def contrast_scale(cfg: Config, rng: np.random.Generator) -> float:
+    """A clip's multiplier of the shader gain, log-uniform in
+    ``people.contrast_range``; 1.0 without a draw when the range is one value
+    (the paper presets), so their sample streams are unchanged."""
+    lo, hi = cfg.people.contrast_range
+    if hi <= lo:
+        return float(lo)
+    return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
 
 
 # ------------------------------------------------------------------ geometry
@@ -199,11 +210,16 @@ def _background(st: WorkerState, cfg: Config, index: int) -> BackgroundClip:
     return clip
 
 
-def _warp_frames(frames: np.ndarray, st: WorkerState, cfg: Config) -> np.ndarray:
+def _warp_frames(frames: np.ndarray, st: WorkerState, cfg: Config, shift_px: np.ndarray | None = None) -> np.ndarray:
+    """The water warp of ``frames``; with ``shift_px`` (T, 2) the camera shake
+    rides in the homographies, with the edge pixels replicated (see warp.py)."""
     wc = cfg.warp
+    hom, border = st.homography, "zeros"
+    if shift_px is not None:
+        hom, border = shaken_homographies(st.homography, shift_px), "replicate"
     if wc.backend == "kornia":
-        return water_warp(torch.from_numpy(frames), None, wc.height, wc.width, homography=st.homography).numpy()
-    return water_warp_opencv(frames, None, wc.height, wc.width, homography=st.homography)
+        return water_warp(torch.from_numpy(frames), None, wc.height, wc.width, homography=hom, border=border).numpy()
+    return water_warp_opencv(frames, None, wc.height, wc.width, homography=hom, border=border)
 
 
 TIMED_STAGES = ("background", "motion_and_body", "render", "shade", "postprocess", "warp")
@@ -290,7 +306,8 @@ def composite_person(cfg: Config, st: WorkerState, frames: np.ndarray, layers: P
     p = torch.zeros((t, h, w), dtype=torch.float32)
     p[:, r, c] = st.shader(torch.from_numpy(np.ascontiguousarray(layers.albedo[:, :, r, c])),
                            torch.from_numpy(np.ascontiguousarray(eps[:, r, c])),
-                           torch.from_numpy(np.ascontiguousarray(temp[:, r, c])))
+                           torch.from_numpy(np.ascontiguousarray(temp[:, r, c])),
+                           gain_scale=contrast_scale(cfg, rng))
     mask_t = torch.from_numpy(layers.mask)
     if timer is not None:
         timer.lap("shade")
@@ -300,9 +317,17 @@ def composite_person(cfg: Config, st: WorkerState, frames: np.ndarray, layers: P
     return comp.numpy()
 
 
-def warp_clip(comp: np.ndarray, st: WorkerState, cfg: Config) -> np.ndarray:
-    """Composite frames (T, H, W), 8-bit levels -> the sample (T, height, width) float32 in [0, 1]."""
-    return (np.clip(_warp_frames(comp, st, cfg), 0.0, 255.0) * np.float32(1.0 / 255.0)).astype(np.float32, copy=False)
+def warp_clip(comp: np.ndarray, st: WorkerState, cfg: Config, sensor: SensorParams | None = None) -> np.ndarray:
+    """Composite frames (T, H, W), 8-bit levels -> the sample (T, height, width) float32 in [0, 1].
+
+    With ``sensor`` the camera's shake moves the whole composite inside the
+    warp and the rest of the sensor model acts on the crops
+    (:func:`~thermalsynth_torch.sensor.apply_sensor`)."""
+    if sensor is None:
+        crops = _warp_frames(comp, st, cfg)
+    else:
+        crops = apply_sensor(_warp_frames(comp, st, cfg, sensor.shift_px), sensor)
+    return (np.clip(crops, 0.0, 255.0) * np.float32(1.0 / 255.0)).astype(np.float32, copy=False)
 
 
 FALL_EVENTS = ("t_onset", "t_leave_quay", "t_cross_edge", "t_water_contact", "t_com_entry")
@@ -342,6 +367,7 @@ class SampleMeta:
     events: dict[str, float] = dataclasses.field(default_factory=dict)
     seed: tuple[int, ...] | None = None
     index: int | None = None
+    sensor: SensorParams | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """The fields as a dict that ``torch.utils.data.default_collate`` batches.
@@ -354,7 +380,9 @@ class SampleMeta:
         for an unmeasured ``height_m``); ``lod`` ``""`` without a person;
         ``events`` NaN for each of :data:`FALL_EVENTS` the motion lacks (every
         one but a fall's); ``seed`` int64 (3,) all -1 and ``index`` -1 when
-        not set by the dataset. ``timings_ms`` holds every stage.
+        not set by the dataset. ``timings_ms`` holds every stage. ``sensor`` the
+        sensor draws (:class:`~thermalsynth_torch.sensor.SensorParams`; the
+        identity when the sensor model is off).
         """
         t = self.mask.shape[0]
         geom = self.person_geometry
@@ -373,6 +401,7 @@ class SampleMeta:
             "events": {k: float(self.events.get(k, math.nan)) for k in FALL_EVENTS},
             "seed": np.array(self.seed if self.seed is not None else (-1, -1, -1), np.int64),
             "index": -1 if self.index is None else int(self.index),
+            "sensor": (self.sensor or SensorParams.identity(t)).as_dict(),
         }
 
 
@@ -451,10 +480,16 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
     else:
         comp_np = frames  # nothing of a person in view: the background as it is
         mask = np.zeros((t, h, w), np.float32)
-    clip = warp_clip(comp_np, st, cfg)
+    sensor = None
+    if cfg.sensor.enabled:
+        # Drawn last, from a generator of its own, so that switching the sensor
+        # model on or off leaves every other draw of the sample as it was.
+        sensor = SensorParams.sample(np.random.default_rng(int(rng.integers(2**63))), cfg.sensor, t)
+    clip = warp_clip(comp_np, st, cfg, sensor)
     timer.lap("warp")
     meta = SampleMeta(label=label, kind="empty" if person is None else person.kind, background_id=bg.clip_id,
-                      mask=mask, tries=tries, visible_px=visible_px, timings_ms=timer.ms, person_geometry=geom)
+                      mask=mask, tries=tries, visible_px=visible_px, timings_ms=timer.ms, person_geometry=geom,
+                      sensor=sensor)
     if person is not None:
         meta.body = person.phenotype
         meta.lod = person.lod

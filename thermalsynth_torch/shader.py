@@ -238,12 +238,14 @@ class ThermalShader(nn.Module):
         return cls(eps, cfg.temperature_k, cfg.blend_factor, cfg.blend_factor_on, cfg.gain, cfg.level)
 
     def forward(self, albedo: Tensor, emissivity_map: Tensor | None = None,
-                temperature_map: Tensor | None = None) -> Tensor:
+                temperature_map: Tensor | None = None, gain_scale: float = 1.0) -> Tensor:
         """Albedo ``(..., 3, H, W)`` in [0, 1] -> 8-bit levels ``(..., H, W)``.
 
         Optional per-pixel maps replace the uniform material emissivity
-        (in [0, 1]) and temperature (kelvin).
+        (in [0, 1]) and temperature (kelvin); ``gain_scale`` multiplies G for
+        this call (a clip's contrast draw, ``people.contrast_range``).
         """
         eps = self.emissivity_material if emissivity_map is None else emissivity_map
         t = self.temperature_k if temperature_map is None else temperature_map
-        return thermal_shade(albedo, eps, t, self.blend_factor, self.blend_factor_on, self.gain, self.level)
+        return thermal_shade(albedo, eps, t, self.blend_factor, self.blend_factor_on, self.gain * gain_scale,
+                             self.level)

@@ -8,7 +8,11 @@ frames of a clip become the channels.
 
 :func:`water_warp` is the batched kornia version for tensors;
 :func:`water_warp_opencv` is the ``cv2.warpPerspective`` reference.
-Both sample bilinearly; pixels whose source lies outside the frame read 0.
+Both sample bilinearly; pixels whose source lies outside the frame read 0
+(``border="zeros"``) or the nearest edge pixel (``border="replicate"``, for a
+shaken camera: a black seam that appears in one frame only would be a motion
+cue no real camera shows). ``homography`` may be one (3, 3) matrix or one per
+frame, (T, 3, 3) (the camera shake of ``thermalsynth_torch.sensor``).
 """
 from __future__ import annotations
 
@@ -99,29 +103,45 @@ def water_homography(polygon, height: int = 185, width: int = 115) -> np.ndarray
     return m
 
 
+_BORDERS = {"zeros": cv2.BORDER_CONSTANT, "replicate": cv2.BORDER_REPLICATE}
+
+
+def _per_frame(homography: np.ndarray, n_frames: int) -> np.ndarray:
+    m = np.asarray(homography, dtype=np.float64)
+    if m.shape == (3, 3):
+        return np.broadcast_to(m, (n_frames, 3, 3))
+    if m.shape != (n_frames, 3, 3):
+        raise ValueError(f"homography must be (3, 3) or ({n_frames}, 3, 3) for {n_frames} frames, got {m.shape}")
+    return m
+
+
 def water_warp_opencv(frames: np.ndarray, polygon, height: int = 185, width: int = 115,
-                      homography: np.ndarray | None = None) -> np.ndarray:
+                      homography: np.ndarray | None = None, border: str = "zeros") -> np.ndarray:
     """Reference: ``cv2.warpPerspective`` of each frame, ``(T, H, W)`` -> ``(T, height, width)``.
 
-    Bilinear, constant 0 border, float32 result in the input's units.
-    ``homography``: :func:`water_homography` of ``polygon``, when the caller
-    keeps it (``polygon`` is then not read).
+    Bilinear, float32 result in the input's units. ``homography``:
+    :func:`water_homography` of ``polygon`` when the caller keeps it
+    (``polygon`` is then not read), (3, 3) or one per frame (T, 3, 3).
+    ``border``: ``"zeros"`` or ``"replicate"``.
     """
+    if border not in _BORDERS:
+        raise ValueError(f"border must be one of {sorted(_BORDERS)}, got {border!r}")
     m = water_homography(polygon, height, width) if homography is None else homography
     frames = np.asarray(frames)
     require_finite("water_warp_opencv frames", frames)
     if frames.ndim == 2:
         frames = frames[None]
+    ms = _per_frame(m, len(frames))
     out = [
-        cv2.warpPerspective(np.asarray(f, np.float32), m, (width, height), flags=cv2.INTER_LINEAR,
-                            borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-        for f in frames
+        cv2.warpPerspective(np.asarray(f, np.float32), mt, (width, height), flags=cv2.INTER_LINEAR,
+                            borderMode=_BORDERS[border], borderValue=0)
+        for f, mt in zip(frames, ms, strict=True)
     ]
     return np.stack(out)
 
 
 def water_warp(frames: Tensor, polygon, height: int = 185, width: int = 115,
-               homography: np.ndarray | None = None) -> Tensor:
+               homography: np.ndarray | None = None, border: str = "zeros") -> Tensor:
     """Batched kornia warp: ``(..., T, H, W)`` -> ``(..., T, height, width)``.
 
     The frames of a clip stay as the channel dimension (paper: 185x115x3).
@@ -135,12 +155,17 @@ def water_warp(frames: Tensor, polygon, height: int = 185, width: int = 115,
     require_finite("water_warp frames", frames)
     if homography is None:
         homography = water_homography(polygon, height, width)
-    m = torch.as_tensor(homography, dtype=torch.float32, device=frames.device)
+    if border not in _BORDERS:
+        raise ValueError(f"border must be one of {sorted(_BORDERS)}, got {border!r}")
     lead = frames.shape[:-2]
     flat = frames.reshape(-1, 1, *frames.shape[-2:])
     work = flat if flat.dtype in (torch.float32, torch.float64) else flat.float()
-    out = warp_perspective(work, m.to(work.dtype).expand(work.shape[0], 3, 3), (height, width),
-                           mode="bilinear", padding_mode="zeros", align_corners=True)
+    # One matrix per frame; a (3, 3) homography serves every frame of every clip.
+    per_t = _per_frame(homography, frames.shape[-3]) if np.ndim(homography) == 3 else np.asarray(homography)
+    m = torch.as_tensor(np.ascontiguousarray(per_t), dtype=torch.float32, device=frames.device).to(work.dtype)
+    m = m.expand(work.shape[0], 3, 3) if m.ndim == 2 else m.repeat(work.shape[0] // m.shape[0], 1, 1)
+    out = warp_perspective(work, m, (height, width), mode="bilinear",
+                           padding_mode="zeros" if border == "zeros" else "border", align_corners=True)
     return out.to(frames.dtype).reshape(*lead, height, width)
 
 

@@ -22,13 +22,14 @@ def make_background_source(cfg, n_frames: int | None = None, frame_size: tuple[i
     n_frames = cfg.clip.n_frames if n_frames is None else n_frames
     frame_size = (cfg.camera.height, cfg.camera.width) if frame_size is None else frame_size
     if bg.source == "procedural":
-        from .procedural import ProceduralHarbourSource
+        from .procedural import ProceduralHarbourSource, ProceduralParams
 
-        return ProceduralHarbourSource(n_clips=bg.n_clips, frame_size=frame_size, seed=bg.seed, n_frames=n_frames)
-    if bg.source == "folder":
+        return ProceduralHarbourSource(n_clips=bg.n_clips, frame_size=frame_size, seed=bg.seed, n_frames=n_frames,
+                                       params=ProceduralParams(dt_s=bg.frame_interval_s))
+    if bg.source in ("folder", "stills"):
         from .folder import ImageFolderSource
 
-        return ImageFolderSource(bg.path, n_frames=n_frames, frame_size=frame_size)
+        return ImageFolderSource(bg.path, n_frames=n_frames, frame_size=frame_size, stills=bg.source == "stills")
     if bg.source == "ltd":
         from .ltd import LTDBackgroundSource
 
@@ -53,10 +54,10 @@ def check_source(cfg) -> None:
 
     bg = cfg.background
     try:
-        if bg.source == "folder":
+        if bg.source in ("folder", "stills"):
             from .folder import check_image_folder
 
-            check_image_folder(bg.path, cfg.clip.n_frames)
+            check_image_folder(bg.path, 1 if bg.source == "stills" else cfg.clip.n_frames)
         elif bg.source == "ltd":
             from .ltd import LTDBackgroundSource
 

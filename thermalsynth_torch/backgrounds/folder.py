@@ -5,6 +5,10 @@ frames.  Every folder (the root or any subfolder, at any depth) that directly
 holds images is one *sequence*: its images in natural file-name order
 (``img_2`` before ``img_10``) are consecutive frames.  Items are windows of
 ``n_frames`` consecutive frames that never cross a sequence boundary.
+
+With ``stills=True`` every image is a clip of its own: the frame repeated
+``n_frames`` times (a real still as a background clip; the sensor model,
+``config.SensorConfig``, then adds the shake and noise a real video has).
 """
 from __future__ import annotations
 
@@ -92,7 +96,8 @@ class ImageFolderSource:
     """
 
     def __init__(
-        self, root: str | os.PathLike, n_frames: int = 3, frame_size: tuple[int, int] | None = None
+        self, root: str | os.PathLike, n_frames: int = 3, frame_size: tuple[int, int] | None = None,
+        stills: bool = False,
     ) -> None:
         self.root = Path(root)
         if frame_size is not None and (len(frame_size) != 2 or min(frame_size) < 1):
@@ -101,15 +106,16 @@ class ImageFolderSource:
         self._target = None if frame_size is None else (int(frame_size[0]), int(frame_size[1]))
         self._reference: tuple[Path, tuple[int, int]] | None = None
         self._resized: list[tuple[Path, tuple[int, int]]] = []
+        self.stills = bool(stills)
 
-        sequences = image_sequences(self.root, n_frames)
+        sequences = image_sequences(self.root, 1 if self.stills else n_frames)
         self.sequence_names = [self._sequence_name(folder) for folder, _ in sequences]
         self._sequences = [np.stack([self._read(f) for f in files]) for _, files in sequences]
         self._stems = [[f.stem for f in files] for _, files in sequences]
         self._windows = [
             (s, start)
             for s, seq in enumerate(self._sequences)
-            for start in consecutive_windows(len(seq), self.n_frames)
+            for start in (range(len(seq)) if self.stills else consecutive_windows(len(seq), self.n_frames))
         ]
         if self._resized:
             (path, (h, w)), (th, tw) = self._resized[0], self._target
@@ -161,7 +167,9 @@ class ImageFolderSource:
         if not 0 <= index < len(self._windows):
             raise IndexError(f"background window {index} out of range [0, {len(self._windows)})")
         s, start = self._windows[index]
+        frames = (np.repeat(self._sequences[s][start : start + 1], n, axis=0) if self.stills
+                  else self._sequences[s][start : start + n].copy())
         return BackgroundClip(
-            frames=self._sequences[s][start : start + n].copy(),
+            frames=frames,
             clip_id=f"{self.sequence_names[s]}/{self._stems[s][start]}",
         )
