@@ -42,7 +42,7 @@ from thermalsynth_torch.dataset import ThermalSynthDataset  # noqa: E402
 from thermalsynth_torch.models import build_model  # noqa: E402
 
 MIXES = {"fall": ["motion.fall_ratio=1.0"], "no_fall": ["motion.fall_ratio=0.0"], "mix": []}
-MODEL_PATHS = {"small_cnn": "thermalsynth_torch.train:small_cnn", "alexnet": "alexnet", "resnet18": "resnet18"}
+MODEL_PATHS = {"small_cnn": "thermalsynth_torch.models:small_cnn", "alexnet": "alexnet", "resnet18": "resnet18"}
 BATCH = 32
 
 

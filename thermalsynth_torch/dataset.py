@@ -30,7 +30,7 @@ Labels come from the geometry, not from the motion's name: a clip is a fall
 the edge, below the quay level) *and* at least ``dataset.min_visible_px``
 person pixels are visible inside the warped water region. A fall motion whose
 clip does not qualify is redrawn (same sample generator, bounded tries); a
-no-fall motion is 0. See docs/dataset.md.
+no-fall motion is 0. The README's "The Dataset" section has the whole rule.
 
 Skipped work (each equal to the full path): no rendering, shading or JPEG when
 no person projects into the water polygon's box; rendering and
