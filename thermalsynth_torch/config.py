@@ -86,14 +86,18 @@ class PostprocessConfig:
 class BackgroundConfig:
     """Where background clips come from (paper section 3.1)."""
 
-    source: str = _f("procedural", choices=("procedural", "folder", "stills", "ltd"),
-                     doc="background source kind (stills: every image of a folder is one clip, repeated T times)")
+    source: str = _f("procedural", choices=("procedural", "folder", "stills", "ltd", "mixed"),
+                     doc="background source kind (stills: every image of a folder is one clip, repeated T times; "
+                         "mixed: the sources of background.mix)")
     path: str | None = _f(None, doc="folder of frames (folder, stills) or extracted cache (ltd)")
     n_clips: int = _f(256, gt=0, doc="number of procedural clips")
     frame_interval_s: float = _f(1.0, gt=0.0, le=10.0,
                                  doc="seconds between procedural frames: 1 = the paper's 1 FPS medians, "
                                      "0.04 = consecutive frames of the 25 FPS video the real test sets are cut from")
     seed: int = _f(0, ge=0, doc="seed of the procedural backgrounds")
+    mix: tuple = _f((), mix=True,
+                    doc="for source: mixed, a list of [source, weight] (procedural) or [source, weight, path] "
+                        "(folder, stills, ltd): the share of clips each gives is its weight over the sum")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -403,6 +407,8 @@ def _check_field(key: str, value: Any, tp: Any, meta: Mapping[str, Any]) -> Any:
             return _check_range(key, value, meta)
         if meta.get("names"):
             return _check_names(key, value)
+        if meta.get("mix"):
+            return _check_mix(key, value)
         if meta.get("points_of_points"):
             if not isinstance(value, (list, tuple)):
                 raise ConfigError(f"{key}: expected a list of polygons, got {value!r}")
@@ -424,6 +430,34 @@ def _check_range(key: str, value: Any, meta: Mapping[str, Any]) -> tuple:
     if lo > hi:
         raise ConfigError(f"{key}: low {lo} is above high {hi}")
     return (lo, hi)
+
+
+MIX_SOURCES = ("procedural", "folder", "stills", "ltd")
+
+
+def _check_mix(key: str, value: Any) -> tuple:
+    """``[[source, weight], [source, weight, path], ...]`` -> a tuple of ``(source, weight, path or None)``."""
+    if not isinstance(value, (list, tuple)):
+        raise ConfigError(f"{key}: expected a list of [source, weight] or [source, weight, path], got {value!r}")
+    out = []
+    for i, item in enumerate(value):
+        k = f"{key}[{i}]"
+        if not isinstance(item, (list, tuple)) or len(item) not in (2, 3):
+            raise ConfigError(f"{k}: expected [source, weight] or [source, weight, path], got {item!r}")
+        src, weight = item[0], _check_scalar(f"{k}[1]", item[1], float)
+        if src not in MIX_SOURCES:
+            raise ConfigError(f"{k}: unknown source {src!r}; allowed: {', '.join(MIX_SOURCES)}")
+        if weight < 0:
+            raise ConfigError(f"{k}: weight {weight} is negative")
+        path = item[2] if len(item) == 3 else None
+        if src != "procedural" and not isinstance(path, str):
+            raise ConfigError(f"{k}: source {src!r} needs a path: [{src}, {weight}, /path/to/frames]")
+        if src == "procedural" and path is not None:
+            raise ConfigError(f"{k}: the procedural source takes no path, got {path!r}")
+        out.append((src, weight, path))
+    if out and sum(w for _, w, _ in out) <= 0:
+        raise ConfigError(f"{key}: the weights sum to 0")
+    return tuple(out)
 
 
 def _check_names(key: str, value: Any) -> tuple:
@@ -516,8 +550,11 @@ def _validate_semantics(cfg: Config) -> None:
             f"shader.material: {cfg.shader.material!r} is not a known material; "
             f"known: {', '.join(sorted(MATERIAL_EMISSIVITY))} (or set shader.material_emissivity)"
         )
-    if cfg.background.source in ("folder", "ltd") and not cfg.background.path:
+    if cfg.background.source in ("folder", "stills", "ltd") and not cfg.background.path:
         raise ConfigError(f"background.path: required when background.source is {cfg.background.source!r}")
+    if cfg.background.source == "mixed" and not cfg.background.mix:
+        raise ConfigError("background.mix: required when background.source is 'mixed', e.g. "
+                          "[[procedural, 0.8], [stills, 0.2, /data/frames]]")
     from .warp import validate_polygon  # local: warp imports torch
 
     try:

@@ -21,20 +21,30 @@ def make_background_source(cfg, n_frames: int | None = None, frame_size: tuple[i
     bg = cfg.background
     n_frames = cfg.clip.n_frames if n_frames is None else n_frames
     frame_size = (cfg.camera.height, cfg.camera.width) if frame_size is None else frame_size
-    if bg.source == "procedural":
+    if bg.source == "mixed":
+        from .mixed import MixedSource
+
+        parts = [_make_one(bg, src, path, n_frames, frame_size) for src, _, path in bg.mix]
+        names = [f"{k}.{src}" for k, (src, _, _) in enumerate(bg.mix)]
+        return MixedSource(parts, [w for _, w, _ in bg.mix], names)
+    return _make_one(bg, bg.source, bg.path, n_frames, frame_size)
+
+
+def _make_one(bg, source: str, path: str | None, n_frames: int, frame_size: tuple[int, int]):
+    if source == "procedural":
         from .procedural import ProceduralHarbourSource, ProceduralParams
 
         return ProceduralHarbourSource(n_clips=bg.n_clips, frame_size=frame_size, seed=bg.seed, n_frames=n_frames,
                                        params=ProceduralParams(dt_s=bg.frame_interval_s))
-    if bg.source in ("folder", "stills"):
+    if source in ("folder", "stills"):
         from .folder import ImageFolderSource
 
-        return ImageFolderSource(bg.path, n_frames=n_frames, frame_size=frame_size, stills=bg.source == "stills")
-    if bg.source == "ltd":
+        return ImageFolderSource(path, n_frames=n_frames, frame_size=frame_size, stills=source == "stills")
+    if source == "ltd":
         from .ltd import LTDBackgroundSource
 
-        return LTDBackgroundSource(bg.path, n_frames=n_frames)
-    raise ValueError(f"background.source: unknown source {bg.source!r}")
+        return LTDBackgroundSource(path, n_frames=n_frames)
+    raise ValueError(f"background.source: unknown source {source!r}")
 
 
 def check_source(cfg) -> None:
@@ -53,14 +63,17 @@ def check_source(cfg) -> None:
     from ..config import ConfigError  # local: config imports torch
 
     bg = cfg.background
-    try:
-        if bg.source in ("folder", "stills"):
-            from .folder import check_image_folder
+    entries = [(f"background.mix[{k}]", src, path) for k, (src, _, path) in enumerate(bg.mix)] \
+        if bg.source == "mixed" else [("background.path", bg.source, bg.path)]
+    for key, source, path in entries:
+        try:
+            if source in ("folder", "stills"):
+                from .folder import check_image_folder
 
-            check_image_folder(bg.path, 1 if bg.source == "stills" else cfg.clip.n_frames)
-        elif bg.source == "ltd":
-            from .ltd import LTDBackgroundSource
+                check_image_folder(path, 1 if source == "stills" else cfg.clip.n_frames)
+            elif source == "ltd":
+                from .ltd import LTDBackgroundSource
 
-            LTDBackgroundSource(bg.path, n_frames=cfg.clip.n_frames)  # reads index.json only
-    except (OSError, ValueError) as e:
-        raise ConfigError(f"background.path: {str(e).strip()}") from None
+                LTDBackgroundSource(path, n_frames=cfg.clip.n_frames)  # reads index.json only
+        except (OSError, ValueError) as e:
+            raise ConfigError(f"{key}: {str(e).strip()}") from None
