@@ -128,7 +128,7 @@ def train_steps(model: torch.nn.Module, batches, steps: int) -> float:
 def memory_batches(cfg, n_batches: int = 8):
     """Real clips, generated once, cycled (the trainer's in-memory feed)."""
     ds = ThermalSynthDataset(cfg, split="val", num_samples=BATCH * n_batches)
-    xs, ys = zip(*(ds.sample(i) for i in range(BATCH * n_batches)))
+    xs, ys = zip(*(ds.sample(i) for i in range(BATCH * n_batches)), strict=True)
     x, y = torch.stack(xs), torch.stack(ys)
 
     def gen():

@@ -78,7 +78,7 @@ VARIANTS = ("previous", "pairs_half", "small_cnn", "full_res_first")
 
 
 def _collate(batch):
-    clips, labels, metas = zip(*batch)
+    clips, labels, metas = zip(*batch, strict=True)
     return (torch.stack([(c * 255).round().to(torch.uint8) for c in clips]), torch.stack(labels),
             torch.tensor([m["visible_px"] for m in metas]))
 
@@ -88,7 +88,7 @@ def generate(split: str, n: int) -> dict[str, np.ndarray]:
     ds = ThermalSynthDataset(load_config(), split=split, num_samples=n, return_meta=True, block=BATCH)
     dl = torch.utils.data.DataLoader(ds, batch_size=BATCH, num_workers=2, collate_fn=_collate,
                                      multiprocessing_context="fork")
-    xs, ys, vs = zip(*dl)
+    xs, ys, vs = zip(*dl, strict=True)
     return {"x": torch.cat(xs).numpy(), "y": torch.cat(ys).numpy(), "vis": torch.cat(vs).numpy()}
 
 
@@ -128,7 +128,8 @@ def train_and_score(name: str, seed: int, data: dict, passes: int) -> dict:
     by_vis = {}
     for lo, hi in VIS_BINS:
         sel = fall & (vis >= lo) & (vis < (hi or np.inf))
-        by_vis[f"{lo}-{hi or ''}"] = {"n": int(sel.sum()), "sensitivity": float(pred[sel].mean()) if sel.any() else None}
+        by_vis[f"{lo}-{hi or ''}"] = {"n": int(sel.sum()),
+                                      "sensitivity": float(pred[sel].mean()) if sel.any() else None}
     return {"variant": name, "seed": seed, "params": sum(p.numel() for p in model.parameters()),
             "accuracy": float((pred == y).mean()), "sensitivity": float(pred[fall].mean()),
             "specificity": float(1 - pred[~fall].mean()), "sensitivity_by_visible_px": by_vis,
@@ -179,7 +180,8 @@ def main() -> None:
     out = ROOT / "benchmarks" / "results"
     out.mkdir(parents=True, exist_ok=True)
     (out / "detector_variants.json").write_text(json.dumps(
-        {"meta": {"train": args.train, "scored_on": f"val split, {args.score} clips", "passes": args.passes, "torch": torch.__version__,
+        {"meta": {"train": args.train, "scored_on": f"val split, {args.score} clips", "passes": args.passes,
+                  "torch": torch.__version__,
                   "threads": torch.get_num_threads(), "recipe": "configs/quick.yaml train section"},
          "rows": rows}, indent=1))
 

@@ -16,6 +16,7 @@ benchmarks/people_lod.py.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import statistics
 import sys
@@ -30,8 +31,8 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from thermalsynth_torch import load_config  # noqa: E402
-from thermalsynth_torch.jpeg import jpeg_kornia, jpeg_opencv  # noqa: E402
 from thermalsynth_torch.composite import screen_composite  # noqa: E402
+from thermalsynth_torch.jpeg import jpeg_kornia, jpeg_opencv  # noqa: E402
 from thermalsynth_torch.postprocess import degrade_and_composite, degrade_foreground  # noqa: E402
 from thermalsynth_torch.shader import thermal_shade  # noqa: E402
 from thermalsynth_torch.warp import water_warp, water_warp_opencv  # noqa: E402
@@ -112,7 +113,8 @@ def whole_clip(n: int) -> list[dict]:
         q = statistics.quantiles(ts, n=4)
         runs[name] = (statistics.median(ts), q[2] - q[0], torch.stack(clips) * 255.0)
     ref = runs["reference"][2]
-    return [{"stage": f"whole fall clip ({n} clips)", "variant": f"{name}{' (reference)' if name == 'reference' else ''}",
+    return [{"stage": f"whole fall clip ({n} clips)",
+             "variant": f"{name}{' (reference)' if name == 'reference' else ''}",
              "ms": ms, "iqr": iqr, **errors(out, ref)} for name, (ms, iqr, out) in runs.items()]
 
 
@@ -141,7 +143,7 @@ def main() -> None:
             if dt == torch.float32 and not up:
                 continue
             a = alb.to(dt)
-            ms, iqr, out = timed(lambda: thermal_shade(a, upcast=up), args.repeats)
+            ms, iqr, out = timed(functools.partial(thermal_shade, a, upcast=up), args.repeats)
             name = f"{str(dt).split('.')[-1]}{'' if dt == torch.float32 else (' upcast' if up else ' native')}"
             rows.append({"stage": "shader", "variant": name, "ms": ms, "iqr": iqr, **errors(out, ref)})
 
@@ -157,10 +159,9 @@ def main() -> None:
     fg = 41.17 * mask
     for be in ("opencv", "kornia"):
         reps = args.repeats if be == "opencv" else max(args.repeats // 3, 3)
-        ms_f, iqr_f, full = timed(lambda: degrade_and_composite(fg, mask, bg, 1, use_roi=False, jpeg_backend=be),
-                                  reps)
-        ms_r, iqr_r, roi = timed(lambda: degrade_and_composite(fg, mask, bg, 1, use_roi=True, jpeg_backend=be),
-                                 reps)
+        chain = functools.partial(degrade_and_composite, fg, mask, bg, 1, jpeg_backend=be)
+        ms_f, iqr_f, full = timed(functools.partial(chain, use_roi=False), reps)
+        ms_r, iqr_r, roi = timed(functools.partial(chain, use_roi=True), reps)
         rows.append({"stage": f"blur+noise+jpeg+screen ({be})", "variant": "full frame (reference)", "ms": ms_f,
                      "iqr": iqr_f, **errors(full, full)})
         rows.append({"stage": f"blur+noise+jpeg+screen ({be})", "variant": "region of interest", "ms": ms_r,

@@ -98,7 +98,7 @@ def frame_stats(frame: np.ndarray, masks: dict[str, np.ndarray]) -> dict:
     return {
         "mean": float(f.mean()),
         "std": float(f.std()),
-        **{f"p{q}": float(v) for q, v in zip(PERCENTILES, pct)},
+        **{f"p{q}": float(v) for q, v in zip(PERCENTILES, pct, strict=True)},
         "water_mean": float(water.mean()),
         "quay_mean": float(quay.mean()),
         "far_mean": float(f[masks["far"]].mean()),
@@ -172,11 +172,14 @@ def print_table(res: dict) -> str:
     rows = [("statistic (8-bit levels)", "real mean [min..max]", "procedural mean [p10..p90]")]
     for k, v in res["stats"].items():
         r, p = v["real_summary"], v["procedural_summary"]
-        rows.append((k, f"{r['mean']:7.1f} [{r['min']:6.1f}..{r['max']:6.1f}]", f"{p['mean']:7.1f} [{p['p10']:6.1f}..{p['p90']:6.1f}]"))
+        rows.append((k, f"{r['mean']:7.1f} [{r['min']:6.1f}..{r['max']:6.1f}]",
+                     f"{p['mean']:7.1f} [{p['p10']:6.1f}..{p['p90']:6.1f}]"))
     h = res["histogram"]
-    rows.append(("histogram EMD, levels", f"{np.mean(h['emd_real_pairs_levels']):7.1f} real vs real", f"{h['emd_pooled_levels']:7.1f} pooled vs pooled real"))
+    rows.append(("histogram EMD, levels", f"{np.mean(h['emd_real_pairs_levels']):7.1f} real vs real",
+                 f"{h['emd_pooled_levels']:7.1f} pooled vs pooled real"))
     for region, s in res["spectra"].items():
-        rows.append((f"{region} residual spectrum, dB", "median spectrum", f"{s['mean_abs_db_difference']:7.1f} mean abs diff, medians"))
+        rows.append((f"{region} residual spectrum, dB", "median spectrum",
+                     f"{s['mean_abs_db_difference']:7.1f} mean abs diff, medians"))
     w = [max(len(r[i]) for r in rows) for i in range(3)]
     lines = ["| " + " | ".join(r[i].ljust(w[i]) for i in range(3)) + " |" for r in rows]
     lines.insert(1, "|" + "|".join("-" * (w[i] + 2) for i in range(3)) + "|")
@@ -193,7 +196,7 @@ def side_by_side(real: np.ndarray, proc: np.ndarray, names: list[str], path: Pat
         cv2.putText(c, text, (4, c.shape[0] - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, 255, 1, cv2.LINE_AA)
         return c
 
-    top = np.concatenate([label(f, f"real {n}") for f, n in zip(real, names)], 1)
+    top = np.concatenate([label(f, f"real {n}") for f, n in zip(real, names, strict=True)], 1)
     bottom = np.concatenate([label(f, f"procedural #{i}") for i, f in enumerate(proc)], 1)
     gap = np.full((4, top.shape[1]), 255, np.uint8)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -211,12 +214,14 @@ def stats_figure(res: dict, path: Path) -> None:
     lv = np.arange(256)
     for h in res["_proc_hists"]:
         ax[0].plot(lv, np.convolve(h, np.ones(5) / 5, "same"), color="tab:orange", alpha=0.12, lw=0.8)
-    for h, name in zip(res["_real_hists"], res["real_names"]):
+    for h in res["_real_hists"]:
         ax[0].plot(lv, np.convolve(h, np.ones(5) / 5, "same"), color="tab:blue", alpha=0.35, lw=0.8)
-    ax[0].plot(lv, np.convolve(res["histogram"]["real_pooled"], np.ones(5) / 5, "same"), color="tab:blue", lw=2, label="real (4 frames, pooled)")
+    ax[0].plot(lv, np.convolve(res["histogram"]["real_pooled"], np.ones(5) / 5, "same"), color="tab:blue", lw=2,
+               label="real (4 frames, pooled)")
     ax[0].plot(lv, np.convolve(res["histogram"]["procedural_pooled"], np.ones(5) / 5, "same"), color="tab:orange", lw=2,
                label=f"procedural ({res['n_procedural']} frames, pooled)")
-    ax[0].set(title=f"grey-level histogram (EMD {res['histogram']['emd_pooled_levels']:.1f} levels)", xlabel="8-bit level", ylabel="fraction")
+    ax[0].set(title=f"grey-level histogram (EMD {res['histogram']['emd_pooled_levels']:.1f} levels)",
+              xlabel="8-bit level", ylabel="fraction")
     ax[0].legend(fontsize=8)
     for i, region in enumerate(("water", "quay")):
         s = res["spectra"][region]
@@ -224,7 +229,8 @@ def stats_figure(res: dict, path: Path) -> None:
         for spec in res[f"_real_spec_{region}"]:
             ax[i + 1].semilogy(f, spec, color="tab:blue", alpha=0.35, lw=0.8)
         ax[i + 1].semilogy(f, s["real_median"], color="tab:blue", lw=2, label="real median")
-        ax[i + 1].fill_between(f, res[f"_proc_spec_{region}_p10"], res[f"_proc_spec_{region}_p90"], color="tab:orange", alpha=0.25, label="procedural p10..p90")
+        ax[i + 1].fill_between(f, res[f"_proc_spec_{region}_p10"], res[f"_proc_spec_{region}_p90"],
+                               color="tab:orange", alpha=0.25, label="procedural p10..p90")
         ax[i + 1].semilogy(f, s["procedural_median"], color="tab:orange", lw=2, label="procedural median")
         ax[i + 1].set(title=f"{region} patch: high-pass residual spectrum ({s['mean_abs_db_difference']:.1f} dB)",
                       xlabel="spatial frequency (cycles/px)", ylabel="power (levels^2)")

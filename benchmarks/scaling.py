@@ -66,9 +66,9 @@ def scaled_overrides(scale: float) -> list[str]:
 
 def people_cost(n_people: int, repeats: int) -> dict:
     """Skin ``n_people`` bodies (3 poses each) and render them together, 3 frames."""
+    from thermalsynth_torch.camera import projected_box
     from thermalsynth_torch.motion import MotionParams, sample_motion
     from thermalsynth_torch.people import sample_phenotype
-    from thermalsynth_torch.camera import projected_box
     from thermalsynth_torch.render import RenderMesh, get_worker_renderer
     from thermalsynth_torch.sample import _pose_person, occluder_meshes, union_box
 

@@ -173,7 +173,7 @@ def test_batched_poses_equal_single_calls(body):
     ]
     batch = body.posed_meshes(ph, poses)
     assert len(batch) == 3
-    for mesh, pose in zip(batch, poses):
+    for mesh, pose in zip(batch, poses, strict=True):
         single = body.posed_meshes(ph, [pose])[0]
         np.testing.assert_allclose(mesh.vertices, single.vertices, atol=1e-5)
     assert not np.allclose(batch[0].vertices, batch[1].vertices)

@@ -97,7 +97,7 @@ import dataclasses
 import math
 import threading
 from collections import OrderedDict
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import torch
@@ -273,7 +273,7 @@ AGE_GROUPS: tuple[tuple[str, float, float, float], ...] = (
 
 
 def sample_phenotype(
-    rng: np.random.Generator, body: "BodyModel | None" = None, measure: bool = True
+    rng: np.random.Generator, body: BodyModel | None = None, measure: bool = True
 ) -> Phenotype:
     """Draw a person: children, adults, elderly, slim to heavy; deterministic in ``rng``.
 
@@ -358,7 +358,7 @@ def _anny_topology(lod: str) -> str:
 
 # One anny model per (topology, device) per process: workers share nothing, but
 # several BodyModel objects in one process share the same (large) model.
-_MODELS: dict[tuple[str, str], "_LodModel"] = {}
+_MODELS: dict[tuple[str, str], _LodModel] = {}
 _MODELS_LOCK = threading.Lock()
 
 

@@ -70,7 +70,7 @@ def overlay(frames, names, poly, out: Path) -> None:
     from thermalsynth_torch.warp import water_warp_opencv  # local: warp imports torch
 
     tiles = []
-    for f, n in zip(frames, names):
+    for f, n in zip(frames, names, strict=True):
         rgb = cv2.cvtColor(f, cv2.COLOR_GRAY2BGR)
         cv2.polylines(rgb, [np.round(np.array(poly) * 16).astype(np.int32)], True, (0, 255, 255), 1,
                       cv2.LINE_AA, shift=4)

@@ -60,9 +60,14 @@ def main(argv: list[str] | None = None) -> int:
         for split, rec in want.items():
             if got[split]["sha256"] != rec["sha256"]:
                 bad += 1
-                first = next(i for i, (a, b) in enumerate(zip(got[split]["samples"], rec["samples"])) if a != b)
-                diff = sum(a != b for a, b in zip(got[split]["samples"], rec["samples"]))
-                print(f"{split}: differs ({diff} of {len(rec['samples'])} samples, first at index {first})")
+                have, recorded = got[split]["samples"], rec["samples"]
+                if len(have) != len(recorded):
+                    print(f"{split}: {len(have)} samples hashed, {len(recorded)} recorded "
+                          f"(run with -n {len(recorded)})")
+                    continue
+                differs = [a != b for a, b in zip(have, recorded, strict=True)]
+                print(f"{split}: differs ({sum(differs)} of {len(recorded)} samples, "
+                      f"first at index {differs.index(True)})")
         if bad:
             return 1
         print("all splits identical")
