@@ -16,7 +16,12 @@ For each dataset it scores every clip with the fall probability
 - ``<dataset>_confusion.png``: the 2x2 confusion matrix like the paper's Fig. 6;
 - ``<dataset>_predictions.csv``: one row per clip (id, label, score, pred);
 - ``results.md`` / ``results.json``: Tables 2 and 3 in the paper's layout, our
-  numbers beside the paper's, plus a per-dataset detail table.
+  numbers beside the paper's, plus a per-dataset detail table;
+- ``real_backgrounds.json`` / ``real_backgrounds.md`` with ``--real-backgrounds DIR``:
+  the first ``--real-samples`` clips of the synthetic test split composited
+  onto the stills of DIR, scored still and shaken, overall, per background and
+  per motion kind, with the false-alarm rate on empty water
+  (:mod:`~thermalsynth_torch.realeval`).
 
 Threshold: ``--threshold T``; or ``--target-sensitivity S`` (or config
 ``eval.target_sensitivity``) with ``--val-data DIR|synthetic``: the highest
@@ -419,6 +424,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sequences: a stack is a fall when >= K of its frames lie in a fall interval (default 1)")
     p.add_argument("--synthetic-test", type=int, default=0, metavar="N",
                    help="also evaluate N samples of the synthetic test split")
+    p.add_argument("--real-backgrounds", default=None, metavar="DIR",
+                   help="also score the synthetic test split composited onto every still image of DIR, with the "
+                        "camera still and shaken (thermalsynth_torch.realeval)")
+    p.add_argument("--real-samples", type=int, default=None, metavar="N",
+                   help="test-split clips per --real-backgrounds condition (default: config eval.real_samples, "
+                        "1000)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--threshold", type=_unit_float, default=None, metavar="T",
                    help="fall where the fall probability >= T (default: config eval.threshold)")
@@ -430,7 +441,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, metavar="DIR", help="output folder (default: <checkpoint dir>/eval)")
     p.add_argument("--skip-bad", action="store_true", help="skip bad input with a warning instead of failing")
     p.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:N")
-    p.add_argument("--workers", type=int, default=0, help="DataLoader workers for the synthetic split")
+    p.add_argument("--workers", type=int, default=None,
+                   help="DataLoader workers for the synthetic split (default 0) and the real-background "
+                        "composites (default 2)")
     p.add_argument("--trust-checkpoint", action="store_true",
                    help="allow a full (pickle) load of a checkpoint a weights-only load refuses")
     p.add_argument("overrides", nargs="*", metavar="section.key=value",
@@ -478,12 +491,23 @@ def _report_skips(key: str, info: Mapping[str, Any]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate every dataset; write the reports. Returns the exit status."""
-    if args.synthetic_test < 0 or args.val_samples < 1 or args.workers < 0:
+    if args.synthetic_test < 0 or args.val_samples < 1 or (args.workers or 0) < 0:
         raise EvalError("--synthetic-test, --val-samples and --workers must be >= 0 (--val-samples >= 1)")
+    if args.real_samples is not None and args.real_samples < 1:
+        raise EvalError(f"--real-samples must be >= 1, got {args.real_samples}")
     specs = _specs(args)
-    if not specs:
-        raise EvalError("nothing to evaluate: give --data DIR and/or --synthetic-test N")
+    if not specs and not args.real_backgrounds:
+        raise EvalError("nothing to evaluate: give --data DIR, --synthetic-test N and/or --real-backgrounds DIR")
     ck = load_detector(args.checkpoint, args.overrides, args.device, args.trust_checkpoint)
+    if args.real_backgrounds:
+        from .realeval import CONDITIONS, RealEvalError, condition_config
+
+        try:  # a missing folder fails now, not after the other datasets
+            condition_config(ck.config, args.real_backgrounds, next(iter(CONDITIONS)))
+        except RealEvalError as e:
+            raise EvalError(f"--real-backgrounds: {str(e).removeprefix('real backgrounds: ')}") from None
+    real_workers = 2 if args.workers is None else args.workers
+    args.workers = args.workers or 0  # the synthetic split's default (choose_threshold reads it too)
     if not 1 <= args.min_overlap <= ck.in_channels:
         raise EvalError(f"--min-overlap must be in [1, {ck.in_channels}], got {args.min_overlap}")
     out = Path(args.out) if args.out else ck.path.parent / "eval"
@@ -521,6 +545,11 @@ def run(args: argparse.Namespace) -> int:
             "confusion_matrix_layout": CM_LAYOUT,
             "paper": PAPER_RESULTS.get(ck.model_name, {}).get(col) if col else None, **info,
         })
+    if args.real_backgrounds:
+        _real_backgrounds(ck, args, threshold, thr_info, out, real_workers)
+    if not specs:
+        print(f"\nwrote {out}")
+        return 0
     if not results:
         raise EvalError("no dataset had usable samples")
     tables = results_tables(ck.model_name, results)
@@ -536,6 +565,23 @@ def run(args: argparse.Namespace) -> int:
     print(tables, end="")
     print(f"\nwrote {out}")
     return 0
+
+
+def _real_backgrounds(ck: LoadedCheckpoint, args: argparse.Namespace, threshold: float, thr_info: dict,
+                      out: Path, workers: int) -> None:
+    """``--real-backgrounds``: score, print the tables, write ``real_backgrounds.json`` / ``.md``."""
+    from .realeval import evaluate_real_backgrounds, report_table
+
+    n = ck.config.eval.real_samples if args.real_samples is None else args.real_samples
+    rep = evaluate_real_backgrounds(ck.model, ck.config, args.real_backgrounds, n, threshold,
+                                    workers=workers, device=ck.device)
+    table = report_table(rep)
+    print()
+    print(table, end="")
+    (out / "real_backgrounds.md").write_text(table)
+    _write_json(out / "real_backgrounds.json", {"checkpoint": str(ck.path), "model_name": ck.model_name,
+                                                "threshold_selection": thr_info,
+                                                "confusion_matrix_layout": CM_LAYOUT, **rep})
 
 
 def _one_line(e: BaseException) -> str:

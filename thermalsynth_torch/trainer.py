@@ -14,7 +14,9 @@ Files (rank 0 only) in ``train.out_dir``: ``last.pt`` (every epoch, and when
 stopped early), ``best.pt`` (best validation accuracy; both in the format of
 :mod:`~thermalsynth_torch.checkpoint`), ``log.jsonl`` (one line per epoch),
 ``test_metrics.json`` (the layout of :func:`~thermalsynth_torch.metrics.metrics_from_confusion`
-under ``metrics``), and TensorBoard events under ``tb/`` when
+under ``metrics``; with ``eval.real_backgrounds`` the report of
+:func:`~thermalsynth_torch.realeval.evaluate_real_backgrounds` under
+``real_backgrounds``), and TensorBoard events under ``tb/`` when
 ``torch.utils.tensorboard`` imports.
 """
 from __future__ import annotations
@@ -707,10 +709,14 @@ class Trainer:
         self.log.epoch(rec)
 
     def test(self) -> None:
-        """Evaluate the best model on ``train.test_size`` samples of split "test"."""
+        """Evaluate the best model on ``train.test_size`` samples of split
+        "test" (``metrics`` of test_metrics.json), then, with
+        ``eval.real_backgrounds``, on the test split composited onto those
+        real stills (``real_backgrounds``, :mod:`~thermalsynth_torch.realeval`)."""
         tc, d = self.tc, self.d
         best = self.out / "best.pt"
-        if tc.test_size == 0:
+        real = self.cfg.eval.real_backgrounds
+        if tc.test_size == 0 and real is None:
             return
         d.barrier()
         if not best.is_file():
@@ -718,15 +724,40 @@ class Trainer:
             return
         ck = read_checkpoint(best)
         self.model.backbone.load_state_dict(ck["model"])
-        data = EvalSet(self.cfg, "test", tc.test_size, d, self.cfg.eval.batch_size, keep=False)
-        m = evaluate(self.model, data, d, self.amp, tc.channels_last, desc="test")
         out = {"split": "test", "checkpoint": str(best), "model_name": tc.model, "best_epoch": ck["epoch"],
-               "best_val_acc": ck["best_val_acc"], "metrics": m.as_dict(), "confusion_matrix_layout": CM_LAYOUT}
-        if d.main:
-            atomic_write_text(json.dumps(out, indent=2) + "\n", self.out / "test_metrics.json")
+               "best_val_acc": ck["best_val_acc"], "confusion_matrix_layout": CM_LAYOUT}
+        if tc.test_size:
+            data = EvalSet(self.cfg, "test", tc.test_size, d, self.cfg.eval.batch_size, keep=False)
+            m = evaluate(self.model, data, d, self.amp, tc.channels_last, desc="test")
+            out["metrics"] = m.as_dict()
             self.log.say(f"test ({m.count} samples, best model of epoch {ck['epoch']}): accuracy {m.accuracy:.4f}, "
                          f"sensitivity {m.recall(1):.4f}, specificity {m.recall(0):.4f}, "
                          f"confusion {m.confusion}")
+        if real is not None and d.main:  # one process renders and scores them all
+            rep = self.real_background_test(real)
+            if rep is not None:
+                out["real_backgrounds"] = rep
+        if d.main:
+            atomic_write_text(json.dumps(out, indent=2) + "\n", self.out / "test_metrics.json")
+
+    def real_background_test(self, folder: str) -> dict | None:
+        """The real-background report of the loaded best model (None, with one
+        warning line, when ``folder`` cannot be used: a configured folder a
+        new user lacks must not fail a finished run)."""
+        from .realeval import RealEvalError, evaluate_real_backgrounds, report_table
+
+        if not Path(folder).is_dir():
+            self.log.say(f"eval.real_backgrounds: {folder} does not exist; real-background evaluation skipped")
+            return None
+        try:
+            rep = evaluate_real_backgrounds(self.model, self.cfg, folder, self.cfg.eval.real_samples,
+                                            self.cfg.eval.threshold, workers=self.tc.num_workers,
+                                            device=self.d.device)
+        except RealEvalError as e:
+            self.log.say(f"eval.real_backgrounds: {one_line(e)}; real-background evaluation skipped")
+            return None
+        self.log.say(report_table(rep).rstrip("\n"))
+        return rep
 
     def write_debug(self) -> None:
         """Per-rank stream record for tests (only when :data:`DEBUG_ENV` is set)."""

@@ -1,0 +1,262 @@
+"""Real-background evaluation (issue 13): the synthetic test split composited
+onto real stills, scored with the camera still and shaken.
+
+Why. A detector trained on procedural backgrounds can score well on its own
+test split and still raise alarms on real water: the quick model called every
+no-fall clip over two of the four shared LTD frames a fall. This scores the
+same people and motions as the synthetic test split, but over real frames, so
+that what the background alone costs shows as a number beside the procedural
+one.
+
+How. Every image of a folder is one background clip, the still repeated
+``clip.n_frames`` times (``background.source: stills``). The first ``N``
+samples of split ``test`` are rendered twice, same indices, same people:
+
+- ``still``: ``sensor.enabled=false``; the background frames are identical
+  (only the person moves);
+- ``shaken``: the sensor model with shake only (:data:`SHAKE`): the whole
+  frame, background and person, moves between frames by about 0.5 px, with
+  no pointing offset, no gain breathing, no tone change, no noise, blur or
+  compression. That is a camera on a pole in the wind, the probe of the issue.
+  It is an ASSUMED shake, not one measured on LTD video (the shared frames are
+  single stills); ``sensor.drift_px`` 0.5 px per frame per axis at most, plus
+  Gaussian jitter of std up to 0.25 px.
+
+Each condition reports the metrics layout of
+:func:`~thermalsynth_torch.metrics.metrics_from_confusion` (decisions
+``fall probability >= threshold``), the false-alarm rate on empty water
+(``kind == "empty"``: no person in the clip), and breakdowns per background
+(``background_id``) and per motion kind; the breakdowns' counts sum to the
+total.
+
+Entry points: ``evaluate.py --real-backgrounds DIR`` and, at the end of
+training, config ``eval.real_backgrounds``.
+"""
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+from collections.abc import Iterator, Mapping
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, get_worker_info
+
+from .config import Config, ConfigError, config_from_dict
+from .dataset import ThermalSynthDataset
+from .evaluate import score_batches
+from .metrics import binary_metrics, confusion_matrix, metrics_from_confusion, nan_to_none, percent, predict
+from .trainer import torch_threads
+
+SHAKE: dict[str, Any] = {
+    "enabled": True, "still_ratio": 0.0, "pointing_px": 0.0, "drift_px": 0.5, "jitter_px": 0.25,
+    "gain_jitter": 0.0, "offset_jitter": 0.0, "brightness": [0.0, 0.0], "contrast": [1.0, 1.0],
+    "gamma": [1.0, 1.0], "noise_sigma": [0.0, 0.0], "fpn_sigma": [0.0, 0.0], "blur_sigma": [0.0, 0.0],
+    "jpeg_ratio": 0.0,
+}
+"""``sensor`` section of the ``shaken`` condition: shake only (assumed, not measured; module docstring)."""
+
+CONDITIONS: dict[str, dict[str, Any]] = {"still": {"enabled": False}, "shaken": SHAKE}
+"""The ``sensor`` overrides of each condition, in report order."""
+
+SHAKE_NOTE = ("assumed camera shake, not measured: drift uniform in +-0.5 px per frame per axis, Gaussian "
+              "jitter of std uniform in [0, 0.25] px, no pointing offset; no gain, tone, noise, blur or JPEG")
+
+
+class RealEvalError(ConfigError):
+    """A real-background folder that cannot be used; one line naming it."""
+
+
+# --------------------------------------------------------------------------- configs
+
+
+def condition_config(cfg: Config, folder: str | os.PathLike, condition: str) -> Config:
+    """``cfg`` with the backgrounds taken from the stills in ``folder`` and the
+    ``sensor`` section of ``condition`` (:data:`CONDITIONS`).
+
+    Raises:
+        RealEvalError: ``folder`` is missing, not a folder or holds no image.
+    """
+    data = cfg.to_dict()
+    data["background"] = {**data["background"], "source": "stills", "path": os.fspath(folder)}
+    data["sensor"] = {**data["sensor"], **CONDITIONS[condition]}
+    out = config_from_dict(data)
+    from .backgrounds import check_source
+
+    try:
+        check_source(out)
+    except ConfigError as e:
+        # check_source names background.path, which the user of this did not set.
+        raise RealEvalError(f"real backgrounds: {str(e).removeprefix('background.path: ')}") from None
+    return out
+
+
+# --------------------------------------------------------------------------- scoring
+
+
+class _MetaStream(ThermalSynthDataset):
+    """The split's first ``num_samples`` samples as ``(clip, label, index,
+    kind, background_id)``: the two meta fields the breakdowns need (the
+    whole meta holds full-frame masks, too much to send from the workers)."""
+
+    def __iter__(self) -> Iterator[tuple]:
+        info = get_worker_info()
+        wid, nw = (info.id, info.num_workers) if info is not None else (0, 1)
+        for i in self.indices(wid, nw):
+            clip, label, meta = self.sample(i)
+            yield clip, label, i, meta["kind"], meta["background_id"]
+
+
+def _one_thread(_worker_id: int) -> None:
+    # The per-sample ops are too small to gain from threads; spinning OpenMP
+    # threads of several workers on shared cores slow them down (trainer.ClipStream).
+    torch.set_num_threads(1)
+
+
+@dataclasses.dataclass
+class ClipScores:
+    """Per-clip results of one condition, in index order."""
+
+    index: np.ndarray  # int64 (N,)
+    labels: np.ndarray  # int64 (N,)
+    scores: np.ndarray  # float64 (N,), fall probability
+    kinds: list[str]
+    backgrounds: list[str]
+
+
+def score_clips(model: torch.nn.Module, cfg: Config, n: int, batch_size: int, workers: int,
+                device: torch.device) -> ClipScores:
+    """Fall probability of the first ``n`` test samples under ``cfg``
+    (:func:`~thermalsynth_torch.evaluate.score_batches`), rendered by a
+    DataLoader with ``workers`` workers (one torch thread each; blocks of
+    ``batch_size`` samples), in index order."""
+    ds = _MetaStream(cfg, split="test", num_samples=n, return_meta=True, block=batch_size, rank=0, world=1)
+    loader = DataLoader(ds, batch_size=batch_size, num_workers=workers, worker_init_fn=_one_thread,
+                        multiprocessing_context="fork" if workers > 0 else None)
+    meta: dict[int, tuple[str, str]] = {}
+
+    def batches() -> Iterator[tuple[torch.Tensor, list[int], list[str]]]:
+        it = iter(loader)
+        while True:
+            with torch_threads(1) if workers == 0 else contextlib.nullcontext():
+                batch = next(it, None)  # rendered here without workers
+            if batch is None:
+                return
+            x, y, i, k, b = batch
+            meta.update(zip(i.tolist(), zip(k, b, strict=True), strict=True))
+            yield x, y.tolist(), [str(v) for v in i.tolist()]
+
+    was_training = model.training
+    model.eval()
+    try:
+        sc = score_batches(model, batches(), device)
+    finally:
+        model.train(was_training)
+    index = np.asarray([int(v) for v in sc.idents], np.int64)
+    order = np.argsort(index, kind="stable")
+    return ClipScores(index[order], sc.labels[order], sc.scores[order],
+                      [meta[int(j)][0] for j in index[order]], [meta[int(j)][1] for j in index[order]])
+
+
+# --------------------------------------------------------------------------- report
+
+
+def _group(labels: np.ndarray, pred: np.ndarray) -> dict:
+    """``n``, correct count and accuracy, predicted-fall count and rate of a group."""
+    n = int(len(labels))
+    correct, falls = int((pred == labels).sum()), int(pred.sum())
+    return {"n": n, "n_correct": correct, "accuracy": correct / n if n else None,
+            "n_predicted_fall": falls, "predicted_fall_rate": falls / n if n else None}
+
+
+def condition_report(cs: ClipScores, threshold: float) -> dict:
+    """What one condition reports (module docstring): ``metrics``,
+    ``false_alarm_empty``, ``per_background``, ``per_kind``."""
+    pred = predict(cs.scores, threshold)
+    kinds, bgs = np.asarray(cs.kinds, dtype=object), np.asarray(cs.backgrounds, dtype=object)
+    empty = kinds == "empty"
+    fa = int(pred[empty].sum())
+    per_bg = {}
+    for b in sorted(set(cs.backgrounds)):
+        sel = bgs == b
+        e = sel & empty
+        per_bg[b] = {**metrics_from_confusion(confusion_matrix(cs.labels[sel], pred[sel]), threshold),
+                     "n_empty": int(e.sum()), "false_alarms_empty": int(pred[e].sum()),
+                     "false_alarm_rate_empty": float(pred[e].mean()) if e.any() else None}
+    per_kind = {}
+    for k in sorted(set(cs.kinds)):
+        sel = kinds == k
+        per_kind[k] = {"label": int(cs.labels[sel][0]), **_group(cs.labels[sel], pred[sel])}
+    return nan_to_none({
+        "metrics": binary_metrics(cs.labels, cs.scores, threshold),
+        "false_alarm_empty": {"n": int(empty.sum()), "false_alarms": fa,
+                              "rate": fa / int(empty.sum()) if empty.any() else None},
+        "per_background": per_bg,
+        "per_kind": per_kind,
+    })
+
+
+def evaluate_real_backgrounds(model: torch.nn.Module, cfg: Config, folder: str | os.PathLike, n: int,
+                              threshold: float = 0.5, batch_size: int | None = None, workers: int = 2,
+                              device: torch.device | str = "cpu") -> dict:
+    """Score ``model`` (clips in [0, 1] -> logits) on the first ``n`` test
+    samples of ``cfg`` composited onto the stills of ``folder``, in every
+    condition of :data:`CONDITIONS`; the JSON-ready report.
+
+    ``threshold``: a fall where the fall probability is ``>=`` it;
+    ``batch_size``: default ``eval.batch_size``.
+
+    Raises:
+        RealEvalError: ``folder`` is missing or holds no image (one line naming it).
+    """
+    if n < 1:
+        raise RealEvalError(f"real backgrounds: need at least 1 sample, got {n}")
+    cfgs = {c: condition_config(cfg, folder, c) for c in CONDITIONS}
+    bs = cfg.eval.batch_size if batch_size is None else batch_size
+    dev = torch.device(device)
+    conditions = {}
+    for c, ccfg in cfgs.items():
+        conditions[c] = condition_report(score_clips(model, ccfg, n, bs, workers, dev), threshold)
+    return {"folder": os.fspath(folder), "split": "test", "n_samples": n, "threshold": float(threshold),
+            "backgrounds": sorted(conditions["still"]["per_background"]),
+            "shake": {"sensor": SHAKE, "note": SHAKE_NOTE}, "conditions": conditions}
+
+
+def _pct(v: float | None) -> str:
+    return percent(v, 1)
+
+
+def report_table(rep: Mapping[str, Any]) -> str:
+    """The report as Markdown tables: overall, per background and per motion
+    kind, both conditions side by side (rates in %)."""
+    conds = list(rep["conditions"])
+    cs = rep["conditions"]
+    out = [f"Real backgrounds {rep['folder']}: the first {rep['n_samples']} clips of the test split on "
+           f"{len(rep['backgrounds'])} still(s), threshold {rep['threshold']:.4f}; shaken: {SHAKE_NOTE}.", "",
+           "| condition | n | acc. | sens. | spec. | false alarms, empty water |",
+           "| --- | ---: | ---: | ---: | ---: | ---: |"]
+    for c in conds:
+        m, fa = cs[c]["metrics"], cs[c]["false_alarm_empty"]
+        out.append(f"| {c} | {m['n']} | {_pct(m['accuracy'])} | {_pct(m['sensitivity'])} | "
+                   f"{_pct(m['specificity'])} | {_pct(fa['rate'])} ({fa['false_alarms']}/{fa['n']}) |")
+    heads = [f"{c} {h}" for h in ("acc.", "spec.", "FA empty") for c in conds]
+    out += ["", "| background | n | " + " | ".join(heads) + " |", "| --- | ---: |" + " ---: |" * len(heads)]
+    for b in rep["backgrounds"]:
+        rows = [cs[c]["per_background"][b] for c in conds]
+        cells = ([_pct(r["accuracy"]) for r in rows] + [_pct(r["specificity"]) for r in rows]
+                 + [_pct(r["false_alarm_rate_empty"]) for r in rows])
+        out.append(f"| {b} | {rows[0]['n']} | " + " | ".join(cells) + " |")
+    heads = [f"{c} {h}" for h in ("pred. fall", "acc.") for c in conds]
+    out += ["", "| motion kind | label | n | " + " | ".join(heads) + " |",
+            "| --- | ---: | ---: |" + " ---: |" * len(heads)]
+    for k in sorted(cs[conds[0]]["per_kind"]):
+        rows = [cs[c]["per_kind"][k] for c in conds]
+        cells = [_pct(r["predicted_fall_rate"]) for r in rows] + [_pct(r["accuracy"]) for r in rows]
+        out.append(f"| {k} | {rows[0]['label']} | {rows[0]['n']} | " + " | ".join(cells) + " |")
+    return "\n".join(out) + "\n"
+
+
+__all__ = ["CONDITIONS", "SHAKE", "SHAKE_NOTE", "ClipScores", "RealEvalError", "condition_config",
+           "condition_report", "evaluate_real_backgrounds", "report_table", "score_clips"]
