@@ -1,9 +1,14 @@
 # Default configuration: the LTD harbour scene (paper Table 1 camera, calibrated
-# against measured ground points), the embedded procedural backgrounds, and the
-# paper's shader (Eq. 1-4: G = 0.05, L = 20) and post-processing (3x3 blur,
-# uniform noise, JPEG quality 5) settings. Every other config overrides this one;
-# a key left out takes its built-in default. Each key is documented (units,
-# allowed range) in thermalsynth_torch/config.py.
+# against measured ground points), the embedded procedural backgrounds, the
+# paper's shader (Eq. 1-4) and post-processing (3x3 blur, uniform noise, JPEG
+# quality 5), made to stand in for real 25 FPS footage: the shader gain
+# calibrated against real pedestrians with a per-clip contrast spread, water
+# advanced by the real frame interval, and the sensor model (camera shake,
+# gain breathing, tone, noise, blur, compression). The paper presets
+# (configs/paper_*.yaml) keep the paper's uniform appearance, G = 0.05, 1 FPS
+# and no sensor model: they take the built-in defaults. A key left out takes
+# its built-in default. Each key is documented (units, allowed range) in
+# thermalsynth_torch/config.py.
 seed: 0
 camera:
   width: 384
@@ -15,7 +20,7 @@ shader:
   material_emissivity: null
   blend_factor: 0.31
   blend_factor_on: color
-  gain: 0.05
+  gain: 0.3                 # calibrated against real LTD pedestrians (docs/calibration.md); the paper's G is 0.05
   level: 20.0
 postprocess:
   blur_kernel: 3
@@ -31,12 +36,30 @@ background:
   source: procedural
   path: null
   n_clips: 256
+  frame_interval_s: 0.04    # consecutive 25 FPS frames, as the real test sets (the paper's medians: 1 s)
   seed: 0
+  mix: []
 warp:
   polygon: [[0.0, 106.0], [55.2, 106.0], [127.5, 287.0], [0.0, 287.0]]
   height: 185
   width: 115
   backend: opencv
+sensor:                     # what the real camera adds (thermalsynth_torch/sensor.py); off in the paper presets
+  enabled: true
+  still_ratio: 0.25
+  pointing_px: 1.5
+  drift_px: 0.3
+  jitter_px: 0.6
+  gain_jitter: 0.02
+  offset_jitter: 2.0
+  brightness: [-12.0, 12.0]
+  contrast: [0.8, 1.25]
+  gamma: [0.8, 1.25]
+  noise_sigma: [0.5, 4.0]
+  fpn_sigma: [0.0, 1.5]
+  blur_sigma: [0.0, 0.7]
+  jpeg_ratio: 0.5
+  jpeg_quality: [40.0, 95.0]
 clip:
   n_frames: 3
 scene:
@@ -56,12 +79,23 @@ people:
   clothing_emissivity: [0.75, 0.95]
   skin_emissivity: 0.95
   lod: auto
+  contrast_range: [0.5, 2.0]   # per-clip gain multiplier: people from faint to saturated
 motion:
   frame_interval_s: 0.04
   fall_ratio: 0.5
   empty_ratio: 0.2
   fall_kinds: [trip_topple, slip_backwards, jump_feet_first, dive_head_first, stumble_sideways]
   no_fall_kinds: [walk, run, stand, sit_edge, lean_over, walk_near_edge]
+  walk_speed_range_m_s: [1.0, 1.8]
+  run_speed_range_m_s: [2.5, 5.0]
+  walk_cadence_range_steps_s: [1.8, 2.0]
+  run_cadence_range_steps_s: [2.8, 3.2]
+  jump_speed_range_m_s: [2.0, 4.0]
+  jump_elevation_range_deg: [15.0, 55.0]
+  dive_elevation_range_deg: [5.0, 35.0]
+  jump_entry_pitch_range_deg: [-15.0, 20.0]
+  dive_entry_pitch_range_deg: [100.0, 170.0]
+  float_depth_range: [0.25, 0.35]
 dataset:
   min_visible_px: 12
   max_resample: 20
@@ -71,6 +105,10 @@ train:
   model: alexnet
   num_classes: 2
   weights: null
+  optimizer: sgd
+  lr_schedule: constant
+  warmup_fraction: 0.15
+  passes: 1
   lr: 0.001
   momentum: 0.9
   weight_decay: 0.0
@@ -89,3 +127,8 @@ eval:
   target_sensitivity: null
   stride: 1
   batch_size: 64
+  real_backgrounds: null
+  real_samples: 1000
+demo:
+  n_samples: 8
+  out: demo_out

@@ -2,8 +2,9 @@
 # batch 32, 20 epochs of 138,000 clips (69,000 per class), the best of 20
 # validations on 34,596 fixed synthetic clips kept. Momentum and weight decay are
 # not stated in the paper: momentum 0.9 (PyTorch tutorials' choice), no decay.
-# Everything else takes the defaults of configs/default.yaml (scene, shader,
-# motions). Run: python train.py --config configs/paper_alexnet.yaml
+# Everything else takes the built-in defaults (the paper's scene, shader G = 0.05,
+# L = 20, 1 FPS backgrounds, no sensor model; configs/default.yaml adds the
+# real-footage stand-in on top of them). Run: python train.py --config configs/paper_alexnet.yaml
 # (installed from a wheel: thermalsynth-train --config paper_alexnet)
 train:
   model: alexnet

@@ -6,8 +6,33 @@ from thermalsynth_torch.config import config_from_dict, parse_override
 from conftest import REPO
 
 
-def test_default_yaml_equals_builtin_defaults():
-    assert load_config(REPO / "configs" / "default.yaml") == load_config()
+# What configs/default.yaml changes on top of the built-in (paper) defaults: the
+# real-footage stand-in of the README ("The default against the paper").
+DEFAULT_YAML_CHANGES = {
+    ("shader", "gain"): 0.3,
+    ("background", "frame_interval_s"): 0.04,
+    ("people", "contrast_range"): (0.5, 2.0),
+    ("sensor", "enabled"): True,
+}
+
+
+def test_default_yaml_is_the_builtins_plus_the_stand_in():
+    import yaml
+
+    text = (REPO / "configs" / "default.yaml").read_text()
+    default, builtin = load_config(REPO / "configs" / "default.yaml").to_dict(), load_config().to_dict()
+    raw = yaml.safe_load(text)
+    differing = set()
+    for section, values in builtin.items():
+        if not isinstance(values, dict):
+            assert default[section] == values, section
+            continue
+        assert set(raw[section]) == set(values), f"default.yaml lists every key of {section}"
+        differing |= {(section, k) for k in values if default[section][k] != values[k]}
+    assert differing == set(DEFAULT_YAML_CHANGES)
+    for (section, key), value in DEFAULT_YAML_CHANGES.items():
+        got = default[section][key]
+        assert (tuple(got) if isinstance(got, list) else got) == value
 
 
 def test_override_sets_nested_value_and_parses_yaml_types():
