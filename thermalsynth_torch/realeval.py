@@ -44,6 +44,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, get_worker_info
 
+from .backgrounds import check_source
 from .config import Config, ConfigError, config_from_dict
 from .dataset import ThermalSynthDataset
 from .evaluate import score_batches
@@ -83,8 +84,6 @@ def condition_config(cfg: Config, folder: str | os.PathLike, condition: str) -> 
     data["background"] = {**data["background"], "source": "stills", "path": os.fspath(folder)}
     data["sensor"] = {**data["sensor"], **CONDITIONS[condition]}
     out = config_from_dict(data)
-    from .backgrounds import check_source
-
     try:
         check_source(out)
     except ConfigError as e:
