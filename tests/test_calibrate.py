@@ -107,7 +107,7 @@ def calibration_state(procedural_stills):
     return cfg, WorkerState.from_config(cfg), names
 
 
-def test_calibration_config_draws_only_quay_people(calibration_state):
+def test_calibration_config_draws_only_quay_people(calibration_state, procedural_stills):
     cfg, st, names = calibration_state
     assert cfg.motion.fall_ratio == 0 and cfg.motion.empty_ratio == 0
     assert set(cfg.motion.no_fall_kinds) == set(C.CALIBRATION_KINDS)
@@ -115,6 +115,11 @@ def test_calibration_config_draws_only_quay_people(calibration_state):
     assert len(C.background_frames(st, names)) == 2
     with pytest.raises(ValueError, match="no background frame"):
         C.background_frames(st, ["nowhere.jpg"])
+    # From a config with a per-clip contrast draw: the fit is of the base gain, the draw is off.
+    shipped = load_config("default")
+    assert shipped.people.contrast_range[0] < shipped.people.contrast_range[1]
+    cal = C.calibration_config(shipped, procedural_stills[0])
+    assert cal.people.contrast_range == (1.0, 1.0) and cal.shader.gain == shipped.shader.gain
 
 
 def test_crop_composite_equals_full_frame(calibration_state):

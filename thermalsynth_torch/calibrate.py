@@ -164,9 +164,12 @@ def _measurable(mask: np.ndarray) -> bool:
 
 def calibration_config(cfg: Config, frames_dir: str | Path) -> Config:
     """``cfg`` with the real frames as still backgrounds, people on the quay
-    only (:data:`CALIBRATION_KINDS`, no falls, no empty clips) and one frame
-    per clip (only frame 0 is measured)."""
+    only (:data:`CALIBRATION_KINDS`, no falls, no empty clips), one frame per
+    clip (only frame 0 is measured) and no per-clip contrast draw
+    (``people.contrast_range`` [1, 1]): the fit is of the base gain, which
+    the contrast draw then spreads around."""
     data = cfg.to_dict()
+    data["people"]["contrast_range"] = [1.0, 1.0]
     data["background"].update(source="stills", path=str(Path(frames_dir).resolve()))
     data["clip"]["n_frames"] = 1
     data["motion"].update(fall_ratio=0.0, empty_ratio=0.0, no_fall_kinds=list(CALIBRATION_KINDS))
