@@ -70,7 +70,7 @@ def people_cost(n_people: int, repeats: int) -> dict:
     from thermalsynth_torch.motion import MotionParams, sample_motion
     from thermalsynth_torch.people import sample_phenotype
     from thermalsynth_torch.render import RenderMesh, get_worker_renderer
-    from thermalsynth_torch.sample import _pose_person, occluder_meshes, union_box
+    from thermalsynth_torch.sample import pose_person, occluder_meshes, union_box
 
     ds = ThermalSynthDataset(load_config(), num_samples=1)
     st = ds._worker()
@@ -87,7 +87,7 @@ def people_cost(n_people: int, repeats: int) -> dict:
             phen = sample_phenotype(rng)
             drawn.append((phen, sample_motion("walk", rng, params, 3, phen.height_m)))
         t0 = time.perf_counter()
-        people = [_pose_person(cfg, st, "walk", phen, m) for phen, m in drawn]
+        people = [pose_person(cfg, st, "walk", phen, m) for phen, m in drawn]
         t1 = time.perf_counter()
         box = union_box([projected_box(st.scene.camera, v, frame, 4) for p in people for v in p.vertices_world])
         for f in range(3):

@@ -2,13 +2,19 @@
 # then the best model is scored on 2,000 clips of the synthetic test split.
 #   time python train.py --config configs/quick.yaml      (writes runs/quick/)
 #   thermalsynth-train --config quick                     (the same, installed from a wheel)
-# Scene, shader (the paper's G = 0.05, L = 20), post-processing and motions are
-# the defaults. What differs from the paper's protocol, and why:
+# Scene, post-processing and motions are the paper's; the appearance and the
+# camera are those of configs/default.yaml, the real-footage stand-in (shader
+# gain calibrated against real pedestrians, per-clip contrast spread, 25 FPS
+# water, the sensor model): see the sections at the end of this file. The
+# model is trained on the embedded procedural backgrounds only; at the end it
+# is also scored on the synthetic test split composited onto the real LTD
+# frames of ../shared/data/ltd (eval.real_backgrounds; skipped with a warning
+# where that folder does not exist). What differs from the paper's protocol:
 # * the clip generator (about 70 clips/s with 2 workers here, 45-55 while the
 #   model trains beside it) limits training, so each epoch of 10,000 fresh
 #   clips is streamed once and replayed five more times from memory
 #   (train.passes; 640 MB of uint8 clips);
-# * a small batch-normalised CNN (thermalsynth_torch.train:small_cnn: seven
+# * a small batch-normalised CNN (thermalsynth_torch.models:small_cnn: seven
 #   conv layers, stride-2 first, global max + mean head) instead of AlexNet or
 #   ResNet-18, which at lr 1e-3..1e-2 were still at chance after 4,800 clips;
 # * AdamW with a onecycle learning-rate schedule: with the previous four-layer
@@ -50,3 +56,6 @@ people:
   contrast_range: [0.5, 2.0]
 sensor:
   enabled: true
+eval:
+  real_backgrounds: ../shared/data/ltd
+  real_samples: 1000

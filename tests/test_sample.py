@@ -17,7 +17,7 @@ from thermalsynth_torch.sample import (
     FALL_EVENTS,
     TIMED_STAGES,
     SampleMeta,
-    _pose_person,
+    pose_person,
     person_geometry,
     person_layers,
     render_sample,
@@ -78,7 +78,7 @@ def test_geometry_left_quay_is_the_motions_rule_in_one_frame(worker):
     cfg, st = worker
     left = 0
     for phen, motion in fall_motions(cfg, 40, seed=3):
-        geom = person_geometry(_pose_person(cfg, st, motion.kind, phen, motion))
+        geom = person_geometry(pose_person(cfg, st, motion.kind, phen, motion))
         h, m = motion.body_height_m, motion.body_to_world
         com = np.array([f[:3, :3] @ [0.0, 0.0, 0.55 * h] + f[:3, 3] for f in m])
         assert np.allclose(geom.com_world, com)
@@ -101,7 +101,7 @@ def test_stick_figure_submerged_only_when_the_rendered_body_is_hidden(worker):
         if not stick_figure_submerged(motion, cfg.scene.drop_m):
             continue
         skipped += 1
-        person = _pose_person(cfg, st, motion.kind, phen, motion)
+        person = pose_person(cfg, st, motion.kind, phen, motion)
         layers = person_layers(cfg, st, person, st.scene.occlusion_mask, np.random.default_rng(i))
         assert layers is None or layers.mask.sum() == 0, (i, motion.kind)
     assert skipped >= 5  # the window reaches 2 s into the water: many clips are under

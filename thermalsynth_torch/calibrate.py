@@ -47,7 +47,7 @@ from .contrast import person_contrast
 from .imagefiles import read_grey
 from .people import sample_phenotype
 from .roi import JPEG_ALIGN, Box, align_box
-from .sample import PersonLayers, _draw_motion, _pose_person, composite_person, person_layers
+from .sample import PersonLayers, draw_motion, pose_person, composite_person, person_layers
 from .shader import ThermalShader
 from .worker import WorkerState
 
@@ -198,7 +198,7 @@ def draw_person(cfg: Config, st: WorkerState, rng: np.random.Generator) -> tuple
     misses the water region's bounding box, which the samples never show."""
     kind = str(rng.choice(cfg.motion.no_fall_kinds))
     phen = sample_phenotype(rng)
-    person = _pose_person(cfg, st, kind, phen, _draw_motion(cfg, rng, kind, phen))
+    person = pose_person(cfg, st, kind, phen, draw_motion(cfg, rng, kind, phen))
     return kind, person_layers(cfg, st, person, st.scene.occlusion_mask, rng)
 
 

@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 import torch
 
-from .backgrounds import make_background_source
+from .backgrounds import check_source, make_background_source
 from .config import Config, ConfigError, load_config
 from .postprocess import ForegroundPipeline
 from .shader import MATERIAL_EMISSIVITY, ThermalShader
@@ -193,6 +193,7 @@ def main(argv: list[str] | None = None) -> int:
         overrides += ["background.source=folder", f"background.path={args.background}"]
     try:
         cfg = load_config(args.config, overrides)
+        check_source(cfg)  # the one-line background.path error, before any frame is read
         n = args.n if args.n is not None else cfg.demo.n_samples
         if n < 1:
             raise ConfigError(f"-n: expected a positive number of samples, got {n}")

@@ -142,7 +142,7 @@ def water_box(scene: HarbourScene) -> Box:
 FALL_PHASE_WEIGHTS = (0.0, 0.5, 0.3)
 
 
-def _draw_motion(cfg: Config, rng: np.random.Generator, kind: str, phen: Phenotype) -> MotionClip:
+def draw_motion(cfg: Config, rng: np.random.Generator, kind: str, phen: Phenotype) -> MotionClip:
     """The motion of one person ``phen`` (cheap: no skinning yet)."""
     params = MotionParams.from_config(cfg.motion, cfg.scene, fall_phase_weights=FALL_PHASE_WEIGHTS)
     return sample_motion(kind, rng, params, cfg.clip.n_frames, phen.height_m)
@@ -163,7 +163,7 @@ def stick_figure_submerged(motion: MotionClip, drop_m: float) -> bool:
     return bool(keypoints_world(motion)[:, :, 2].max() < -drop_m - SUBMERGED_MARGIN_M)
 
 
-def _pose_person(cfg: Config, st: WorkerState, kind: str, phen: Phenotype, motion: MotionClip) -> Person:
+def pose_person(cfg: Config, st: WorkerState, kind: str, phen: Phenotype, motion: MotionClip) -> Person:
     """Skin the body in every frame's pose and place it in the world."""
     if cfg.people.lod == "auto":
         px = max(_projected_height_px(st.scene.camera, m, phen.height_m) for m in motion.body_to_world)
@@ -450,7 +450,7 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
             break
         if phen is None:
             phen = sample_phenotype(rng)
-        motion = _draw_motion(cfg, rng, kind, phen)
+        motion = draw_motion(cfg, rng, kind, phen)
         if want_fall and tries < cfg.dataset.max_resample and (
                 not has_left_quay(motion) or stick_figure_submerged(motion, cfg.scene.drop_m)):
             # Nothing of a fall to see (it never leaves the quay, or is under
@@ -458,7 +458,7 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
             # to blame) before paying for skinning and rendering.
             timer.lap("motion_and_body")
             continue
-        person = _pose_person(cfg, st, kind, phen, motion)
+        person = pose_person(cfg, st, kind, phen, motion)
         geom = person_geometry(person)
         timer.lap("motion_and_body")
         layers = person_layers(cfg, st, person, occlusion, rng)

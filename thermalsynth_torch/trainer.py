@@ -190,19 +190,10 @@ def check_model(cfg: Config, load_weights: bool = True) -> FallDetector:
 
 
 def check_data(cfg: Config) -> None:
-    """Build the background source and one sample up front, so that an empty
-    background folder or a scene that cannot produce a clip fails now, with
-    its key, and not in a loader worker after minutes of work."""
-    from .backgrounds import make_background_source
-
-    bg = cfg.background
-    try:
-        source = make_background_source(cfg)
-        if len(source) == 0:
-            raise ValueError(f"no background clips in {bg.path!r}")
-        source.clip(0, cfg.clip.n_frames)
-    except (OSError, ValueError, IndexError) as e:
-        raise SetupError(f"background.{'path' if bg.path else 'source'}: {one_line(e)}") from None
+    """Render one sample up front, so that a scene that cannot produce a clip
+    fails now, in one line, and not in a loader worker after minutes of work.
+    (A missing or empty ``background.path`` is the Dataset constructor's
+    ``backgrounds.check_source`` error, a ``ConfigError`` naming the key.)"""
     try:
         ds = ThermalSynthDataset(cfg, split="val", num_samples=1)
         with torch_threads(1):
