@@ -70,7 +70,7 @@ def people_cost(n_people: int, repeats: int) -> dict:
     from thermalsynth_torch.motion import MotionParams, sample_motion
     from thermalsynth_torch.people import sample_phenotype
     from thermalsynth_torch.render import RenderMesh, get_worker_renderer
-    from thermalsynth_torch.sample import pose_person, occluder_meshes, union_box
+    from thermalsynth_torch.sample import occluder_meshes, pose_person, union_box
 
     ds = ThermalSynthDataset(load_config(), num_samples=1)
     st = ds._worker()

@@ -5,7 +5,6 @@ from thermalsynth_torch.config import config_from_dict, parse_override
 
 from conftest import REPO
 
-
 # What configs/default.yaml changes on top of the built-in (paper) defaults: the
 # real-footage stand-in of the README ("The default against the paper").
 DEFAULT_YAML_CHANGES = {

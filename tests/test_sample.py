@@ -17,9 +17,9 @@ from thermalsynth_torch.sample import (
     FALL_EVENTS,
     TIMED_STAGES,
     SampleMeta,
-    pose_person,
     person_geometry,
     person_layers,
+    pose_person,
     render_sample,
     stick_figure_submerged,
 )

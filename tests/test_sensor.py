@@ -9,8 +9,15 @@ import pytest
 from thermalsynth_torch import ThermalSynthDataset, load_config
 from thermalsynth_torch.checks import NonFiniteError
 from thermalsynth_torch.config import SensorConfig
-from thermalsynth_torch.sensor import (SensorParams, add_noise, apply_sensor, breathe, jpeg_roundtrip,
-                                       shaken_homographies, tone)
+from thermalsynth_torch.sensor import (
+    SensorParams,
+    add_noise,
+    apply_sensor,
+    breathe,
+    jpeg_roundtrip,
+    shaken_homographies,
+    tone,
+)
 from thermalsynth_torch.warp import water_homography, water_warp, water_warp_opencv
 
 POLY = ((0.0, 106.0), (55.2, 106.0), (127.5, 287.0), (0.0, 287.0))

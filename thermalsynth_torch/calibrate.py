@@ -47,7 +47,7 @@ from .contrast import person_contrast
 from .imagefiles import read_grey
 from .people import sample_phenotype
 from .roi import JPEG_ALIGN, Box, align_box
-from .sample import PersonLayers, draw_motion, pose_person, composite_person, person_layers
+from .sample import PersonLayers, composite_person, draw_motion, person_layers, pose_person
 from .shader import ThermalShader
 from .worker import WorkerState
 

@@ -14,7 +14,7 @@ measurement of the same kind of image.
 """
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -65,7 +65,8 @@ def person_contrast(frame: np.ndarray, region: np.ndarray | Sequence[int], q: fl
         ring = ring_mask(f.shape, box, ring_px) & ~m
     else:
         if reg.shape != (4,):
-            raise ValueError(f"person_contrast: region must be a box (x0, y0, x1, y1) or an (H, W) mask, got {reg.shape}")
+            raise ValueError("person_contrast: region must be a box (x0, y0, x1, y1) or an (H, W) mask, "
+                             f"got shape {reg.shape}")
         x0, y0, x1, y1 = (int(v) for v in reg)
         inside = f[y0:y1 + 1, x0:x1 + 1].ravel()
         ring = ring_mask(f.shape, (x0, y0, x1, y1), ring_px)

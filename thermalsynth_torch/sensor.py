@@ -148,11 +148,11 @@ class SensorParams:
     noise_seed: int = 0
 
     @classmethod
-    def identity(cls, n_frames: int) -> "SensorParams":
+    def identity(cls, n_frames: int) -> SensorParams:
         return cls(np.zeros((n_frames, 2)), np.ones(n_frames), np.zeros(n_frames))
 
     @classmethod
-    def sample(cls, rng: np.random.Generator, sc: Any, n_frames: int) -> "SensorParams":
+    def sample(cls, rng: np.random.Generator, sc: Any, n_frames: int) -> SensorParams:
         """Every draw of a clip, in one place. ``sc``: a ``config.SensorConfig``.
 
         Shake: with probability ``still_ratio`` none; else the frames share a

@@ -16,7 +16,7 @@ frame, (T, 3, 3) (the camera shake of ``thermalsynth_torch.sensor``).
 """
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import cv2
 import numpy as np
