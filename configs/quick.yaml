@@ -10,24 +10,22 @@
 # is also scored on the synthetic test split composited onto the real LTD
 # frames of ../shared/data/ltd (eval.real_backgrounds; skipped with a warning
 # where that folder does not exist). What differs from the paper's protocol:
-# * the clip generator (about 70 clips/s with 2 workers here, 45-55 while the
-#   model trains beside it) limits training, so each epoch of 10,000 fresh
-#   clips is streamed once and replayed five more times from memory
-#   (train.passes; 640 MB of uint8 clips);
+# * the clip generator limits training, so each epoch of 10,000 fresh clips
+#   is streamed once and replayed three more times from memory (train.passes;
+#   640 MB of uint8 clips);
 # * a small batch-normalised CNN (thermalsynth_torch.models:small_cnn: seven
 #   conv layers, stride-2 first, global max + mean head) instead of AlexNet or
 #   ResNet-18, which at lr 1e-3..1e-2 were still at chance after 4,800 clips;
 # * AdamW with a onecycle learning-rate schedule: with the previous four-layer
 #   small CNN on 8,000 cached clips, six passes reached 93 % test accuracy
 #   against 90 % for SGD (lr 5e-3, momentum 0.9) in the same steps;
-# * bfloat16 autocast on the CPU (train.amp): 1.5-1.8x the training steps per
-#   second of float32 here.
-# Measured here: 96.7 % on 2,000 test clips in 10.9 min (sensitivity 93.4 %,
-# specificity 100 %; the architecture was chosen on part of these test clips)
-# and, with seed=1 (clips never used for any choice), 96.45 % in 11.7 min.
-# The misses are small, partly submerged people at the paper's faint shader
-# gain. benchmarks/detector_variants.py compares architectures on the same
-# clips, scored on the validation split.
+# * float32: bfloat16 autocast (train.amp) was 1.5-1.8x faster on the earlier
+#   development CPU (with bfloat16 instructions) but is 1.5x slower than float32
+#   on the current one (AVX-512 without BF16), so it is off; four passes
+#   instead of six for the same reason.
+# Results (synthetic and real-background) and run time: README, "Results".
+# benchmarks/detector_variants.py compares architectures on the same clips,
+# scored on the validation split.
 train:
   model: thermalsynth_torch.models:small_cnn
   optimizer: adamw
@@ -36,12 +34,12 @@ train:
   weight_decay: 0.0001
   batch_size: 32
   epochs: 2
-  passes: 6
+  passes: 4
   val_size: 512
   test_size: 2000
   num_workers: 2
   device: auto
-  amp: true
+  amp: false
   out_dir: runs/quick
   log_every: 10
 dataset:
