@@ -1,0 +1,31 @@
+"""Regression bound: the shipped quick recipe's false alarms over empty real
+water (the four shared LTD frames), still and shaken.
+
+Runs on the checkpoint the README's main command writes (runs/quick/best.pt,
+which .ci/run trains before the tests); skipped where it or ../shared is
+missing. Only empty-water clips are drawn (motion.fall_ratio=0,
+motion.empty_ratio=1): every positive is a false alarm.
+"""
+import pytest
+
+from thermalsynth_torch.checkpoint import load_detector
+from thermalsynth_torch.realeval import evaluate_real_backgrounds
+
+from conftest import REPO
+
+LTD = REPO.parent / "shared" / "data" / "ltd"
+CHECKPOINT = REPO / "runs" / "quick" / "best.pt"
+N_CLIPS = 96
+# Measured on 1,000 test clips (97 empty): still 0 %, shaken 5.2 % (all on the 2021-02-13 evening frame).
+MAX_FALSE_ALARM_RATE = {"still": 0.05, "shaken": 0.15}
+
+
+@pytest.mark.skipif(not (LTD.is_dir() and CHECKPOINT.is_file()),
+                    reason="needs ../shared/data/ltd and runs/quick/best.pt (train.py --config configs/quick.yaml)")
+def test_quick_recipe_false_alarms_on_empty_real_water():
+    ck = load_detector(CHECKPOINT, ["motion.fall_ratio=0", "motion.empty_ratio=1"], device="cpu")
+    rep = evaluate_real_backgrounds(ck.model, ck.config, LTD, N_CLIPS, workers=2, device="cpu")
+    for condition, bound in MAX_FALSE_ALARM_RATE.items():
+        fa = rep["conditions"][condition]["false_alarm_empty"]
+        assert fa["n"] == N_CLIPS
+        assert fa["rate"] <= bound, f"{condition}: {fa['false_alarms']} false alarms in {fa['n']} empty real clips"
