@@ -127,7 +127,7 @@ def test_apply_sensor_identity_and_range() -> None:
 
 @pytest.fixture(scope="module")
 def pair():
-    off = load_config("default", ["background.n_clips=4"])
+    off = load_config("default", ["background.n_clips=4", "sensor.enabled=false"])
     on = load_config("default", ["background.n_clips=4", "sensor.enabled=true"])
     return (ThermalSynthDataset(off, split="val", num_samples=24, return_meta=True),
             ThermalSynthDataset(on, split="val", num_samples=24, return_meta=True))
