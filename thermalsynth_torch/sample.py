@@ -24,7 +24,7 @@ from .people import PARTS, Phenotype, choose_lod, sample_phenotype
 from .render import RenderMesh, get_worker_renderer
 from .roi import JPEG_ALIGN, Box, align_box
 from .scene import HarbourScene
-from .sensor import SensorParams, apply_sensor, shaken_homographies
+from .sensor import SensorParams, apply_sensor, log_uniform, shaken_homographies
 from .shader import MATERIAL_EMISSIVITY, PAPER_BODY_TEMPERATURE_K
 from .warp import water_warp, water_warp_opencv
 from .worker import WorkerState, occluder_meshes  # noqa: F401  (occluder_meshes: re-exported, it lived here)
@@ -93,10 +93,7 @@ def contrast_scale(cfg: Config, rng: np.random.Generator) -> float:
     """A clip's multiplier of the shader gain, log-uniform in
     ``people.contrast_range``; 1.0 without a draw when the range is one value
     (the paper presets), so their sample streams are unchanged."""
-    lo, hi = cfg.people.contrast_range
-    if hi <= lo:
-        return float(lo)
-    return float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+    return log_uniform(rng, cfg.people.contrast_range)
 
 
 # ------------------------------------------------------------------ geometry

@@ -124,6 +124,13 @@ def _u(rng: np.random.Generator, r: tuple[float, float]) -> float:
     return lo if hi <= lo else float(rng.uniform(lo, hi))
 
 
+def log_uniform(rng: np.random.Generator, r: tuple[float, float]) -> float:
+    """Log-uniform in ``[lo, hi]`` (both > 0); ``lo`` without a draw when the
+    range is one value, so a degenerate range leaves the stream untouched."""
+    lo, hi = float(r[0]), float(r[1])
+    return lo if hi <= lo else float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+
+
 @dataclasses.dataclass(frozen=True)
 class SensorParams:
     """The sensor draws of one clip (units as in ``config.SensorConfig``).
@@ -171,7 +178,7 @@ class SensorParams:
             shift = d0[None] + steps[:, None] * v[None] + rng.standard_normal((t, 2)) * sj
         gain = 1.0 + rng.standard_normal(t) * sc.gain_jitter
         offset = rng.standard_normal(t) * sc.offset_jitter
-        gamma = float(np.exp(_u(rng, (np.log(sc.gamma[0]), np.log(sc.gamma[1])))))
+        gamma = log_uniform(rng, sc.gamma)
         jpeg_q = int(round(_u(rng, sc.jpeg_quality))) if rng.uniform() < sc.jpeg_ratio else 0
         return cls(shift_px=shift, gain=gain, offset=offset,
                    brightness=_u(rng, sc.brightness), contrast=_u(rng, sc.contrast), gamma=gamma,
