@@ -132,3 +132,28 @@ eval:
 demo:
   n_samples: 8
   out: demo_out
+distractors:                # hard negatives in the water crop (thermalsynth_torch/distractors.py); off in the paper presets
+  gull_probability: 0.0
+  floating_probability: 0.0
+  boat_probability: 0.0
+  glint_probability: 0.0
+  max_per_clip: 2
+  gull_span_m: [0.3, 0.5]
+  gull_speed_m_s: [5.0, 15.0]
+  gull_altitude_m: [0.5, 6.0]
+  gull_land_ratio: 0.25
+  gull_sit_ratio: 0.25
+  gull_contrast: [30.0, 120.0]
+  floating_size_m: [0.2, 1.0]
+  floating_drift_m_s: [0.0, 0.5]
+  floating_contrast: [-15.0, 25.0]
+  boat_length_m: [3.0, 6.0]
+  boat_speed_m_s: [1.0, 4.0]
+  boat_hot_contrast: [40.0, 150.0]
+  boat_hull_contrast: [-10.0, 15.0]
+  boat_wake_contrast: [-20.0, 30.0]
+  glint_size_px: [1.0, 3.0]
+  glint_count: [5.0, 40.0]
+  glint_cluster_radius_m: [0.5, 4.0]
+  glint_on_probability: 0.5
+  glint_contrast: [40.0, 150.0]

@@ -315,6 +315,58 @@ class DemoConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class DistractorConfig:
+    """Hard negatives in the water crop (``thermalsynth_torch.distractors``): gulls,
+    floating objects, boats, sun glints. ``<kind>_probability`` is the share of
+    clips with one to ``max_per_clip`` objects of that kind; all 0 (the
+    built-in default, the paper presets) draws nothing. Ranges ``[min, max]``
+    are drawn uniformly per object; contrasts are 8-bit levels over the
+    object's local background."""
+
+    gull_probability: float = _f(0.0, ge=0.0, le=1.0, doc="share of clips with gulls")
+    floating_probability: float = _f(0.0, ge=0.0, le=1.0, doc="share of clips with floating debris, balls, buoys")
+    boat_probability: float = _f(0.0, ge=0.0, le=1.0, doc="share of clips with small boats")
+    glint_probability: float = _f(0.0, ge=0.0, le=1.0, doc="share of clips with clusters of sun glints")
+    max_per_clip: int = _f(2, ge=1, le=16, doc="most objects of one kind in a clip (1 to this, uniform)")
+    gull_span_m: tuple = _f((0.3, 0.5), range=True, gt=0.0, le=3.0, doc="gull wing span, metres")
+    gull_speed_m_s: tuple = _f((5.0, 15.0), range=True, ge=0.5, le=40.0,
+                               doc="flying gull speed, m/s (landing: the lower half)")
+    gull_altitude_m: tuple = _f((0.5, 6.0), range=True, ge=0.0, le=50.0,
+                                doc="flying gull height over the water, metres (kept under the camera)")
+    gull_land_ratio: float = _f(0.25, ge=0.0, le=1.0, doc="share of gulls gliding down and landing")
+    gull_sit_ratio: float = _f(0.25, ge=0.0, le=1.0, doc="share of gulls sitting on the water (the rest fly)")
+    gull_contrast: tuple = _f((30.0, 120.0), range=True, ge=-255.0, le=255.0, doc="gull body contrast, levels")
+    floating_size_m: tuple = _f((0.2, 1.0), range=True, gt=0.0, le=5.0, doc="floating object size, metres")
+    floating_drift_m_s: tuple = _f((0.0, 0.5), range=True, ge=0.0, le=5.0, doc="floating drift speed, m/s")
+    floating_contrast: tuple = _f((-15.0, 25.0), range=True, ge=-255.0, le=255.0,
+                                  doc="floating object contrast, levels (near water temperature)")
+    boat_length_m: tuple = _f((3.0, 6.0), range=True, gt=0.5, le=30.0, doc="boat length, metres")
+    boat_speed_m_s: tuple = _f((1.0, 4.0), range=True, ge=0.0, le=20.0, doc="boat speed, m/s")
+    boat_hot_contrast: tuple = _f((40.0, 150.0), range=True, ge=-255.0, le=255.0,
+                                  doc="boat engine and people contrast, levels")
+    boat_hull_contrast: tuple = _f((-10.0, 15.0), range=True, ge=-255.0, le=255.0, doc="boat hull contrast, levels")
+    boat_wake_contrast: tuple = _f((-20.0, 30.0), range=True, ge=-255.0, le=255.0,
+                                   doc="boat wake contrast at the stern, levels (fades behind)")
+    glint_size_px: tuple = _f((1.0, 3.0), range=True, gt=0.0, le=10.0, doc="glint diameter, pixels")
+    glint_count: tuple = _f((5.0, 40.0), range=True, ge=1.0, le=500.0, doc="glints per cluster")
+    glint_cluster_radius_m: tuple = _f((0.5, 4.0), range=True, gt=0.0, le=50.0,
+                                       doc="glint cluster radius (std x 2 of the offsets), metres")
+    glint_on_probability: float = _f(0.5, gt=0.0, le=1.0, doc="chance that a glint shines in a frame")
+    glint_contrast: tuple = _f((40.0, 150.0), range=True, ge=-255.0, le=255.0, doc="glint contrast, levels")
+
+    def __post_init__(self) -> None:
+        if self.gull_land_ratio + self.gull_sit_ratio > 1.0:
+            raise ConfigError(f"distractors.gull_sit_ratio: {self.gull_sit_ratio} plus distractors.gull_land_ratio "
+                              f"{self.gull_land_ratio} is above 1")
+
+    @property
+    def active(self) -> bool:
+        """Any kind switched on (only then does a sample draw distractors)."""
+        return any(p > 0.0 for p in (self.gull_probability, self.floating_probability, self.boat_probability,
+                                     self.glint_probability))
+
+
+@dataclasses.dataclass(frozen=True)
 class Config:
     """Root of the configuration tree."""
 
@@ -333,6 +385,7 @@ class Config:
     train: TrainConfig = _f(factory=TrainConfig)
     eval: EvalConfig = _f(factory=EvalConfig)
     demo: DemoConfig = _f(factory=DemoConfig)
+    distractors: DistractorConfig = _f(factory=DistractorConfig)
 
     def to_dict(self) -> dict:
         """Plain nested dict (lists for tuples), suitable for YAML/JSON."""
