@@ -265,3 +265,74 @@ def test_occlusion_mask_covers_the_drawn_pole_and_railing():
     assert occ[:, 170:200].any(axis=1).all()  # the pole spans every row
     assert occ[275:, :100].mean() > 0.5  # the railing at the bottom left
     assert occ[120:250, 10:60].mean() < 0.1  # open water is not occluded
+
+
+# --------------------------------------------------------------------------- look "measured" (issue 13, item 3)
+
+V1_SHA256 = "7ce5afb58e85fe2a57a1ddc9b6e2e440e0734e41465b0948d94042cad8e715af"
+"""sha256 of clips 0..7 (seed 3, dt 0.04 s) drawn by the generator before look existed (commit 2a3a2b4)."""
+
+
+def _clips_bytes(params: ProceduralParams) -> bytes:
+    src = ProceduralHarbourSource(n_clips=8, seed=3, params=params)
+    return b"".join(src.clip(i).frames.tobytes() for i in range(8))
+
+
+def test_look_v1_default_is_bit_identical_to_before() -> None:
+    import hashlib
+
+    assert ProceduralParams().look == "v1"
+    assert hashlib.sha256(_clips_bytes(ProceduralParams(dt_s=0.04))).hexdigest() == V1_SHA256
+
+
+def test_look_rejects_unknown_name() -> None:
+    with pytest.raises(ValueError, match="look"):
+        ProceduralParams(look="v2")
+
+
+def _glint_stats(frame: np.ndarray, water: np.ndarray) -> tuple[float, float]:
+    """(components per 1000 water px, mean area px) of pixels > 15x15 median + 20 levels."""
+    med = cv2.medianBlur(frame, 15).astype(np.float32)
+    hot = ((frame.astype(np.float32) - med > 20.0) & water).astype(np.uint8)
+    n, _, st, _ = cv2.connectedComponentsWithStats(hot, connectivity=8)
+    areas = st[1:, cv2.CC_STAT_AREA]
+    return 1000.0 * (n - 1) / water.sum(), float(areas.mean()) if len(areas) else 0.0
+
+
+def test_look_measured_changes_only_the_water_in_the_intended_direction(masks: dict[str, np.ndarray]) -> None:
+    """Same clips, v1 and measured: the measured draws come after v1's, so
+    everything but the water is identical; the water gets more pixel-scale
+    contrast (std of the 2-px high-pass) and more, smaller glints."""
+    n = 24
+    v1 = ProceduralHarbourSource(n_clips=n, seed=5, params=ProceduralParams(dt_s=0.04))
+    me = ProceduralHarbourSource(n_clips=n, seed=5, params=ProceduralParams(dt_s=0.04, look="measured"))
+    water = masks["water"]
+    not_water = ~cv2.dilate(water.astype(np.uint8), np.ones((31, 31), np.uint8)).astype(bool)
+    hp_v1, hp_me, dens, size = [], [], [], []
+    for i in range(n):
+        a, b = v1.clip(i).frames, me.clip(i).frames
+        np.testing.assert_array_equal(a[:, masks["quay"]], b[:, masks["quay"]])
+        np.testing.assert_array_equal(a[:, not_water & masks["far"]], b[:, not_water & masks["far"]])
+        for f, acc in ((a[0], hp_v1), (b[0], hp_me)):
+            x = f.astype(np.float32)
+            acc.append(float((x - cv2.GaussianBlur(x, (0, 0), 2.0))[water].std()))
+        (d0, s0), (d1, s1) = _glint_stats(a[0], water), _glint_stats(b[0], water)
+        dens.append(d1 - d0)
+        if s0 > 0 and s1 > 0:
+            size.append(np.log(s1 / s0))
+    assert np.median(np.subtract(hp_me, hp_v1)) > 0.5  # levels
+    assert np.median(dens) > 0.0
+    assert np.median(size) < 0.0
+
+
+def test_background_look_config_reaches_the_source() -> None:
+    from thermalsynth_torch.backgrounds import make_background_source
+    from thermalsynth_torch.config import Config, ConfigError, config_from_dict
+
+    data = Config().to_dict()
+    assert data["background"]["look"] == "v1"
+    data["background"]["look"] = "measured"
+    assert make_background_source(config_from_dict(data)).params.look == "measured"
+    data["background"]["look"] = "fancy"
+    with pytest.raises(ConfigError, match="look"):
+        config_from_dict(data)

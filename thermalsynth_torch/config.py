@@ -95,6 +95,10 @@ class BackgroundConfig:
                                  doc="seconds between procedural frames: 1 = the paper's 1 FPS medians, "
                                      "0.04 = consecutive frames of the 25 FPS video the real test sets are cut from")
     seed: int = _f(0, ge=0, doc="seed of the procedural backgrounds")
+    look: str = _f("v1", choices=("v1", "measured"),
+                   doc="procedural water look: v1 (the generator tuned by eye on four frames, the paper presets) or "
+                       "measured (finer chop, point glints, broken contour glints: covers the measured real range, "
+                       "docs/backgrounds.md)")
     mix: tuple = _f((), mix=True,
                     doc="for source: mixed, a list of [source, weight] (procedural) or [source, weight, path] "
                         "(folder, stills, ltd): the share of clips each gives is its weight over the sum")

@@ -11,9 +11,10 @@ import math
 
 import numpy as np
 
-__all__ = ["ProceduralParams", "HarbourConditions", "sample_conditions", "Look", "sample_look"]
+__all__ = ["ProceduralParams", "HarbourConditions", "sample_conditions", "Look", "sample_look", "MeasuredLook", "LOOKS"]
 
 _LTD_START = _dt.datetime(2020, 5, 14)  # first LTD recording day
+LOOKS = ("v1", "measured")
 _LTD_DAYS = 352  # the LTD release spans about 8 months; sample any day of it
 
 
@@ -40,6 +41,13 @@ class ProceduralParams:
         vignetting: fractional gain loss at the image corners.
         gain: global gain range around level 110 (camera AGC jitter).
         offset: global offset range, levels.
+        look: ``"v1"`` (the generator as tuned by eye on four frames; the
+            paper presets use it) or ``"measured"`` (ranges widened to cover
+            the measured real range, docs/backgrounds.md: dark and bright
+            water, cold-sky reflection gradient, sparse point glints, finer
+            wave texture, per-frame glint flicker). ``"v1"`` draws exactly the
+            numbers it always drew; ``"measured"`` takes extra draws only
+            after all of v1's.
     """
 
     asphalt_level: tuple[float, float] = (86.0, 116.0)
@@ -57,6 +65,11 @@ class ProceduralParams:
     vignetting: tuple[float, float] = (0.0, 0.08)
     gain: tuple[float, float] = (0.92, 1.08)
     offset: tuple[float, float] = (-6.0, 6.0)
+    look: str = "v1"
+
+    def __post_init__(self) -> None:
+        if self.look not in LOOKS:
+            raise ValueError(f"look must be one of {LOOKS}, got {self.look!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -205,3 +218,51 @@ def sample_look(rng: np.random.Generator, prm: ProceduralParams, c: HarbourCondi
         gain=_u(rng, prm.gain),
         offset=_u(rng, prm.offset),
     )
+
+
+@dataclasses.dataclass(frozen=True)
+class MeasuredLook:
+    """Extra per-clip draws of ``ProceduralParams.look == "measured"``, taken
+    after every draw of ``"v1"`` so that v1 clips stay bit-identical.
+
+    Why (docs/backgrounds.md, "What makes the detector fire"): the real
+    winter day and evening water has more pixel-scale chop (crop power at
+    0.25..0.5 cycles/px up to 23 dB, 90th-percentile 8x8 local contrast up to
+    35 levels) than v1 draws (p90 21 dB, 28 levels), and its glints are small
+    specks (1.6..5 px per component, up to 33 per 1000 water px) where v1's
+    contour glints join into long lines (median 5.8 px, p90 79 px). Such
+    texture moving rigidly with a 0.5 px camera shake is what fires the
+    quick detector.
+
+    Attributes:
+        wave_gain: multiplier of the resolved wave texture (0.8..1.4).
+        chop_gain: multiplier of the pixel-scale chop (1..3.5).
+        glint_break: chop level (stds) above which contour glints are kept,
+            breaking the contours into short dashes (0.2..1.2).
+        speck_z: threshold (stds of the AR(1) ripple field) above which a
+            pixel is a point glint; 5..0.5 % of the water pixels (1.64..2.58).
+        speck_amp: brightness of the point glints, levels (15..70), scaled
+            down on calm water (few facets).
+        far_boost: extra fraction (0..0.8) of v1's near-to-far water level
+            change: the real frames' large-scale crop power (0.01..0.03
+            cycles/px, 41.6..51.9 dB) reaches above v1's p90 (48.6 dB).
+    """
+
+    wave_gain: float
+    chop_gain: float
+    glint_break: float
+    speck_z: float
+    speck_amp: float
+    far_boost: float
+
+    @classmethod
+    def sample(cls, rng: np.random.Generator, look: Look) -> MeasuredLook:
+        calm = min(1.0, look.water_tex / 8.0)  # calm water: few facets, few glints
+        return cls(
+            wave_gain=_u(rng, (0.8, 1.4)),
+            chop_gain=_u(rng, (1.0, 3.5)),
+            glint_break=_u(rng, (0.2, 1.2)),
+            speck_z=_u(rng, (1.64, 2.58)),
+            speck_amp=_u(rng, (15.0, 70.0)) * calm,
+            far_boost=_u(rng, (0.0, 0.8)),
+        )

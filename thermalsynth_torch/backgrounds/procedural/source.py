@@ -7,11 +7,11 @@ import cv2
 import numpy as np
 
 from ..base import BackgroundClip
-from .conditions import HarbourConditions, ProceduralParams, sample_conditions, sample_look
+from .conditions import HarbourConditions, MeasuredLook, ProceduralParams, sample_conditions, sample_look
 from .drawing import draw_far_band, draw_pole, draw_quay, draw_wall, overlays, surface_grain
 from .geometry import REF_H, REF_W, HarbourGeometry, layout
 from .noise import sensor_noise
-from .water import near_std, ripples, sample_waves, specular_glint, water_static, wave_texture
+from .water import near_std, point_glints, ripples, sample_waves, specular_glint, water_static, wave_texture
 
 __all__ = ["procedural_harbour", "ProceduralHarbourSource"]
 
@@ -79,6 +79,11 @@ def procedural_harbour(
     tex_scale = np.float32(look.water_tex / max(near_std(tex0, lay), 1e-3))
 
     noise_seed = int(rng.integers(0, 2**63 - 1))
+    # look "measured": its draws come after every v1 draw (v1 stays bit-identical).
+    meas = MeasuredLook.sample(rng, look) if prm.look == "measured" else None
+    if meas is not None:  # a stronger near-to-far level change, same shape as water_static's
+        far = look.water_far * np.exp(-lay.water_far / look.water_far_len)
+        water_base = water_base + (meas.far_boost * far).astype(np.float32)
     out = np.empty((n_frames, h, w), np.uint8)
     white = None
     for t in range(n_frames):
@@ -86,8 +91,14 @@ def procedural_harbour(
         frng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([noise_seed, t])))
         tex = tex0 if t == 0 else wave_texture(waves, lay, t * prm.dt_s)
         streak, chop, white = ripples(frng, lay, white, prm.dt_s)
-        tex = tex * tex_scale + streak * streak_amp + chop * chop_amp
-        glint = specular_glint(tex * (1.0 / look.water_tex), look)
+        if meas is None:
+            tex = tex * tex_scale + streak * streak_amp + chop * chop_amp
+            glint = specular_glint(tex * (1.0 / look.water_tex), look)
+        else:
+            tex = (tex * (tex_scale * np.float32(meas.wave_gain)) + streak * streak_amp
+                   + chop * (chop_amp * np.float32(meas.chop_gain)))
+            glint = specular_glint(tex * (1.0 / look.water_tex), look) * (chop > np.float32(meas.glint_break))
+            glint += point_glints(white, lay, meas.speck_z, meas.speck_amp)
         water = (water_base + tex + glint) * (1.0 - a_w) + v_w
         frame = static + sensor_noise(frng, (h, w), look.noise, look.noise_corr)
         frame.ravel()[idx] += water * g_w + bias - static.ravel()[idx]

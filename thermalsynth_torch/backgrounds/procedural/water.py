@@ -15,7 +15,8 @@ from .conditions import Look, ProceduralParams
 from .geometry import Layout
 from .noise import smooth_noise
 
-__all__ = ["Waves", "sample_waves", "wave_texture", "ripples", "water_static", "specular_glint", "near_std"]
+__all__ = ["Waves", "sample_waves", "wave_texture", "ripples", "water_static", "specular_glint", "point_glints",
+           "near_std"]
 
 _G = 9.81  # m/s^2, deep-water dispersion omega^2 = g k
 
@@ -159,3 +160,17 @@ def near_std(tex: np.ndarray, lay: Layout) -> float:
     near = lay.water_xy[1] < 40.0
     sel = tex[near] if np.any(near) else tex
     return float(sel.std()) if sel.size else 1.0
+
+
+def point_glints(white: np.ndarray, lay: Layout, z: float, amp: float) -> np.ndarray:
+    """Small specular specks (look "measured"), levels over the water pixels (P,):
+    where the AR(1) ripple field ``white`` (unit std, box-shaped) exceeds
+    ``z`` stds, a speck of 1..4 px (horizontal dashes, as perspective squeezes
+    the facets) of peak about ``amp`` levels. The field is the ripples' own,
+    so the specks flicker at the ripples' 0.3 s correlation time and cost no
+    random draw."""
+    if amp <= 0.0:
+        return np.zeros(lay.water_box_idx.shape, np.float32)
+    hot = np.clip((white - np.float32(z)) * np.float32(2.0), 0.0, 1.0)
+    hot = cv2.GaussianBlur(hot, (0, 0), sigmaX=0.8, sigmaY=0.4)
+    return hot.ravel()[lay.water_box_idx] * np.float32(2.0 * amp)
