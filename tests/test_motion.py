@@ -184,7 +184,7 @@ def test_fall_phase_mix_follows_the_weights():
     p = MotionParams(fall_phase_weights=(0.0, 1.0, 0.0))
     rng = np.random.default_rng(0)
     assert {sample_motion("trip_topple", rng, p).phase for _ in range(10)} == {"mid_air"}
-    p = MotionParams(fall_phase_weights=(1.0, 1.0, 1.0))
+    p = MotionParams(fall_phase_weights=(1.0, 1.0, 1.0, 1.0))
     rng = np.random.default_rng(0)
     assert {sample_motion("jump_feet_first", rng, p).phase for _ in range(40)} == set(M.FALL_PHASES)
 

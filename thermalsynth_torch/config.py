@@ -242,6 +242,15 @@ class MotionConfig:
     float_depth_range: tuple = _f((0.25, 0.35), range=True, ge=0.1, le=0.5,
                                   doc="[min, max] depth of the centre of mass under the surface when floating, "
                                       "fraction of the body height")
+    after_entry_weight: float = _f(0.0, ge=0.0, le=1.0,
+                                   doc="share of fall clips in the after-entry phase (the body afloat, "
+                                       "after_entry_s after the centre of mass entered the water); the other fall "
+                                       "clips keep mid_air : splash = 0.5 : 0.3. 0: none (the paper's)")
+    after_entry_s: tuple = _f((1.4, 5.7), range=True, ge=0.1, le=60.0,
+                              doc="[min, max] of the after-entry duration drawn per clip, seconds after the centre "
+                                  "of mass entered the water: the frames lie in [0.1 s, duration]. Default: the 22 "
+                                  "harbour mannequin falls of jagob/harborfront-vad (2.28-6.24 s from the edge) "
+                                  "minus 0.5-0.9 s from the edge to the entry")
 
 
 @dataclasses.dataclass(frozen=True)

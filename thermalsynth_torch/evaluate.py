@@ -417,7 +417,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="name of each --data in order (intentional_fall, dummy, ... map to the paper's columns); "
                         "default: the folder name")
     p.add_argument("--format", choices=("auto", "classes", "sequences"), default="auto",
-                   help="layout of every --data folder (auto: fall/ or no_fall/ -> classes, labels.csv -> sequences)")
+                   help="layout of every --data folder (auto: fall/ or no_fall/ -> classes, labels.csv -> sequences; "
+                        "labels.csv rows sequence,start,end[,offset]: inclusive frame numbers, 0-based index = "
+                        "number + offset, e.g. the published harbour mannequin intervals: python -m "
+                        "thermalsynth_torch.realdata labels ROOT)")
     p.add_argument("--channel-order", choices=CHANNEL_ORDERS, default="rgb",
                    help="classes images: rgb = R,G,B hold frames t,t+1,t+2; bgr reverses")
     p.add_argument("--min-overlap", type=int, default=1, metavar="K",

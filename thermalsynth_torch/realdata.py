@@ -23,6 +23,25 @@ frame exists. A stack is a fall when at least ``min_overlap`` of its frames
 (default 1: any frame) lie inside some fall interval. Frames may be 8-bit grey
 or RGB (converted to grey, ITU-R 601 luma: exact for grey stored as RGB).
 
+Frame offset convention (intervals "as published"). An optional ``offset``
+column (integer, default 0, per row) states how the published frame numbers
+map to the 0-based index above: **index = number + offset**, for ``start``
+and ``end`` alike (1-based numbers: ``offset = -1``). The intervals must land
+inside the sequence after the offset. The package ships the 22 harbour
+mannequin falls of jagob/harborfront-vad (``src/data/harbor_mannequin.py``:
+``ANOMALY_INTERVALS``, 25 FPS, inclusive) as
+``thermalsynth_torch/data/harbor_mannequin_intervals.json``
+(:func:`published_intervals`), with the ``offset=1`` its authors pass to their
+``anomaly_intervals_to_frame_level_gt``. That function is not in the
+published repository; ``offset = +1`` is read as index = number + 1 because
+``fall_10`` starts at 0 (a 1-based reading, number - 1, would give frame -1)
+and the authors' frame extraction numbers the video's frames from 0 with a
+black first frame (their note "ignore first black frame" for 00000.jpg).
+Check it against your copy: :func:`write_labels` (or
+``python -m thermalsynth_torch.realdata labels ROOT [--offset N]``) writes
+``ROOT/labels.csv`` for the sequences found in ROOT, with the offset column,
+so a different convention is one number to change.
+
 Geometry of every frame, by its size: the camera size (config ``camera``,
 384 x 288) is warped with the config's water polygon to ``warp.height`` x
 ``warp.width`` exactly as the dataset does (``cv2.warpPerspective``, bilinear,
@@ -59,6 +78,8 @@ from .warp import water_homography
 
 CLASS_DIRS = {"no_fall": 0, "fall": 1}
 LABELS_FILE = "labels.csv"
+PUBLISHED_INTERVALS = {"harbor_mannequin": "harbor_mannequin_intervals.json"}
+"""Interval sets shipped in ``thermalsynth_torch/data`` (:func:`published_intervals`)."""
 FORMATS = ("classes", "sequences")
 CHANNEL_ORDERS = ("rgb", "bgr")
 
@@ -325,6 +346,8 @@ class SequencesFolder(_Folder):
         if not {"sequence", "start", "end"} <= set(header):
             raise DataError(f"{self.labels_path}: header must be 'sequence,start,end', got {','.join(header)!r}")
         col = {k: header.index(k) for k in ("sequence", "start", "end")}
+        if "offset" in header:
+            col["offset"] = header.index("offset")
         bad_seqs: dict[str, DataError] = {}
         for line, row in enumerate(rows[1:], start=2):
             if not row or all(not c.strip() for c in row):
@@ -349,13 +372,24 @@ class SequencesFolder(_Folder):
 
     @staticmethod
     def _parse_interval(row: list[str], col: dict, where: str) -> tuple[int, int]:
-        if len(row) <= max(col.values()):
+        """0-based inclusive (start, end) of one row: the published numbers plus ``offset``."""
+        need = max(v for k, v in col.items() if k != "offset")
+        if len(row) <= need:
             raise DataError(f"{where}: expected sequence,start,end, got {','.join(row)!r}")
         try:
             start, end = int(row[col["start"]].strip()), int(row[col["end"]].strip())
         except ValueError:
             raise DataError(f"{where}: start and end must be integers, got "
                             f"{row[col['start']]!r}, {row[col['end']]!r}") from None
+        off_text = row[col["offset"]].strip() if "offset" in col and len(row) > col["offset"] else ""
+        try:
+            offset = int(off_text) if off_text else 0
+        except ValueError:
+            raise DataError(f"{where}: offset must be an integer, got {off_text!r}") from None
+        if offset:
+            if start + offset < 0 or end + offset < 0:
+                raise DataError(f"{where}: interval {start}-{end} with offset {offset} starts before frame 0")
+            start, end = start + offset, end + offset
         if start < 0 or end < 0:
             raise DataError(f"{where}: negative frame index in interval {start}-{end}")
         if start > end:
@@ -440,6 +474,75 @@ class SequencesFolder(_Folder):
                 yield Sample(np.stack(window).astype(np.float32), label, f"{seq.name}:{i}-{i + t - 1}")
 
 
+# --------------------------------------------------------------------------- published intervals
+
+
+def published_intervals(name: str = "harbor_mannequin") -> dict:
+    """A shipped interval set (:data:`PUBLISHED_INTERVALS`): the JSON's ``source``,
+    ``convention``, ``fps``, ``offset`` (index = number + offset) and ``intervals``,
+    a list of ``[sequence, start, end]`` as published (inclusive)."""
+    import importlib.resources
+    import json
+
+    if name not in PUBLISHED_INTERVALS:
+        raise ValueError(f"unknown interval set {name!r}; known: {', '.join(PUBLISHED_INTERVALS)}")
+    text = importlib.resources.files("thermalsynth_torch").joinpath("data", PUBLISHED_INTERVALS[name]).read_text()
+    return json.loads(text)
+
+
+def write_labels(root: Path, name: str = "harbor_mannequin", offset: int | None = None,
+                 only_present: bool = True) -> Path:
+    """Write ``root/labels.csv`` (``sequence,start,end,offset``) from a shipped interval set
+    for the user's copy of its videos in ``root`` (folders of frames or videos named after the
+    sequences, e.g. ``fall_01.mp4``). ``offset`` (index = number + offset) defaults to the
+    set's; ``only_present`` keeps the rows whose sequence is in ``root`` (none found: an
+    error naming the missing ones). Returns the path written."""
+    root = Path(root)
+    data = published_intervals(name)
+    off = int(data["offset"] if offset is None else offset)
+    rows = [(str(n), int(a), int(b)) for n, a, b in data["intervals"]]
+    if only_present:
+        if not root.is_dir():
+            raise DataError(f"{root}: does not exist or is not a folder")
+        present = {p.name if p.is_dir() else p.stem for p in root.iterdir()
+                   if not p.name.startswith(".") and (p.is_dir() or p.suffix.lower() in VIDEO_EXTENSIONS)}
+        kept = [r for r in rows if r[0] in present]
+        if not kept:
+            raise DataError(f"{root}: none of the sequences of {name!r} ({rows[0][0]} ... {rows[-1][0]}) "
+                            f"is a folder or video here")
+        rows = kept
+    path = root / LABELS_FILE
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["sequence", "start", "end", "offset"])
+        w.writerows((n, a, b, off) for n, a, b in rows)
+    return path
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m thermalsynth_torch.realdata labels ROOT [--set NAME] [--offset N]``."""
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m thermalsynth_torch.realdata",
+                                 description="Write ROOT/labels.csv (sequences layout) from a shipped set of "
+                                             "published fall intervals, for your copy of its videos.")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    lab = sub.add_parser("labels", help="write ROOT/labels.csv")
+    lab.add_argument("root", type=Path, help="folder of the sequences (frame folders or videos named fall_01, ...)")
+    lab.add_argument("--set", default="harbor_mannequin", choices=sorted(PUBLISHED_INTERVALS))
+    lab.add_argument("--offset", type=int, default=None,
+                     help="0-based frame index = published number + OFFSET (default: the set's; "
+                          "harbor_mannequin: 1)")
+    lab.add_argument("--all", action="store_true", help="write every interval, also of sequences not in ROOT")
+    args = ap.parse_args(argv)
+    try:
+        path = write_labels(args.root, args.set, args.offset, only_present=not args.all)
+    except DataError as e:
+        ap.exit(2, f"error: {e}\n")
+    print(path)
+    return 0
+
+
 def detect_format(root: Path) -> str:
     """``classes`` (fall/ or no_fall/ subfolder) or ``sequences`` (labels.csv)."""
     root = Path(root)
@@ -474,3 +577,7 @@ def open_folder(root: Path, fmt: str, geometry: FrameGeometry, n_frames: int, sk
     if fmt == "sequences":
         return SequencesFolder(root, geometry, n_frames, skip_bad, stride, min_overlap)
     raise ValueError(f"format must be classes, sequences or auto, got {fmt!r}")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

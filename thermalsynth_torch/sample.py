@@ -135,12 +135,15 @@ def water_box(scene: HarbourScene) -> Box:
 # The "start" phase of a fall (onset, still on the quay) never has the centre
 # of mass off the quay in a 3-frame clip, so the label rule would redraw every
 # such draw: the dataset gives it no weight and keeps the mid-air : splash odds
-# of motion.MotionParams (0.5 : 0.3).
+# of motion.MotionParams (0.5 : 0.3). A share motion.after_entry_weight of the
+# falls goes to the after-entry phase (motion.with_after_entry, applied by
+# MotionParams.from_config; 0: as before).
 FALL_PHASE_WEIGHTS = (0.0, 0.5, 0.3)
 
 
 def draw_motion(cfg: Config, rng: np.random.Generator, kind: str, phen: Phenotype) -> MotionClip:
     """The motion of one person ``phen`` (cheap: no skinning yet)."""
+    # from_config adds the after_entry weight (motion.after_entry_weight) to these three
     params = MotionParams.from_config(cfg.motion, cfg.scene, fall_phase_weights=FALL_PHASE_WEIGHTS)
     return sample_motion(kind, rng, params, cfg.clip.n_frames, phen.height_m)
 

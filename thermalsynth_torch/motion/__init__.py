@@ -64,12 +64,17 @@ background changes between channels, not the person. A fall from a 1-2.5 m
 quay lasts ~0.5-0.9 s from release to water entry, so short spacing cannot
 "miss" it by itself: the fall phase (``start`` / ``mid_air`` / ``splash``) is
 sampled explicitly and the T frames are placed around an anchor inside that
-phase. For longer spacings (e.g. 0.2 s, to show more motion per sample, or a
-subsampled test set) set ``frame_interval_s``, or ``frame_interval_range_s``
-to draw the spacing per clip (e.g. ``(1/30, 0.2)``).
+phase. The fourth phase, ``after_entry``, puts the frames up to a few seconds
+after the COM entry (the body afloat: treading, still or limp, drifting and
+bobbing; :class:`~.flight.Water`), as real annotations label a fall from the
+edge to several seconds in the water (:data:`AFTER_ENTRY_S`). For longer
+spacings (e.g. 0.2 s, to show more motion per sample, or a subsampled test
+set) set ``frame_interval_s``, or ``frame_interval_range_s`` to draw the
+spacing per clip (e.g. ``(1/30, 0.2)``).
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Callable, Mapping, Sequence
 
@@ -79,8 +84,10 @@ from .falls import Jump, SlipBackwards, StumbleSideways, TripTopple
 from .gait import Empty, Stand, Walk
 from .geometry import com_world, has_left_quay, keypoints_world, min_body_z, off_quay, quay_penetration
 from .params import (
+    AFTER_ENTRY_S,
     FALL_KINDS,
     FALL_PHASES,
+    HARBOR_MANNEQUIN_FALL_FRAMES,
     IN_WATER_KINDS,
     LABEL_NAMES,
     MOTION_KINDS,
@@ -91,6 +98,7 @@ from .params import (
     MotionParams,
     uniform,
     uniform_in,
+    with_after_entry,
 )
 from .pose import (
     ARM_HANG_DEG,
@@ -146,7 +154,15 @@ def _check_kind(kind: str) -> str:
 
 def _window_start(rng: np.random.Generator, p: MotionParams, events: Mapping[str, float], phase: str,
                   n_frames: int, dt: float) -> float:
-    """Motion time of the first frame: one frame (chosen at random) falls inside ``phase``."""
+    """Motion time of the first frame: one frame (chosen at random) falls inside ``phase``.
+
+    ``after_entry``: a duration ``D`` is drawn from ``p.after_entry_s`` and every frame lies in
+    ``[t_com_entry + p.AFTER_ENTRY_MIN_S, t_com_entry + D]`` (the first frame at the lower end
+    when the frames span more than that window)."""
+    if phase == "after_entry":
+        lo = events["t_com_entry"] + p.AFTER_ENTRY_MIN_S
+        hi = events["t_com_entry"] + uniform_in(rng, p.after_entry_s) - (n_frames - 1) * dt
+        return uniform(rng, lo, max(hi, lo))
     if phase == "full":
         return events["t_onset"] - uniform(rng, 0.0, 0.5)
     if phase == "start":
@@ -169,7 +185,9 @@ def sample_motion(kind: str, rng: np.random.Generator, params: MotionParams | No
 
     ``rng`` is the only randomness (same seed -> identical clip). ``phase``
     forces the fall phase (one of :data:`FALL_PHASES` or "full"; fall kinds
-    only; otherwise drawn from ``params.fall_phase_weights``).
+    only; otherwise drawn from ``params.fall_phase_weights``). Forcing
+    ``after_entry`` also turns the after-entry body on
+    (``MotionParams.after_entry_motion`` None -> True).
     """
     _check_kind(kind)
     p = MotionParams() if params is None else params
@@ -181,6 +199,8 @@ def sample_motion(kind: str, rng: np.random.Generator, params: MotionParams | No
     h = check_height(body_height_m)
     if phase is not None and phase not in FALL_PHASES + ("full",):
         raise ValueError(f"unknown fall phase {phase!r}; known: {', '.join(FALL_PHASES + ('full',))}")
+    if phase == "after_entry" and p.after_entry_motion is None:
+        p = dataclasses.replace(p, after_entry_motion=True)
     if p.frame_interval_range_s is not None:
         dt = uniform_in(rng, p.frame_interval_range_s)
     else:
@@ -191,7 +211,7 @@ def sample_motion(kind: str, rng: np.random.Generator, params: MotionParams | No
     t0 = 0.0
     if kind in FALL_KINDS:
         if phase is None:
-            w = np.asarray(p.fall_phase_weights, dtype=np.float64)
+            w = np.asarray(p.phase_weights, dtype=np.float64)
             phase = FALL_PHASES[int(rng.choice(len(FALL_PHASES), p=w / w.sum()))]
         used_phase = phase
         t0 = _window_start(rng, p, motion.events, phase, n_frames, dt)
@@ -228,12 +248,13 @@ def draw_kind(rng: np.random.Generator, want_fall: bool, fall_kinds: Sequence[st
 
 
 __all__ = [
-    "ARM_HANG_DEG", "BUILDERS", "COM_HEIGHT_FRACTION", "ELBOW_REST_DEG", "FALL_KINDS", "FALL_PHASES",
-    "FOOT_KEYPOINTS", "IN_WATER_KINDS", "JOINTS", "KEYPOINTS", "LABEL_NAMES", "MOTION_KINDS", "MOTION_LABELS",
+    "AFTER_ENTRY_S", "ARM_HANG_DEG", "BUILDERS", "COM_HEIGHT_FRACTION", "ELBOW_REST_DEG", "FALL_KINDS", "FALL_PHASES",
+    "FOOT_KEYPOINTS", "HARBOR_MANNEQUIN_FALL_FRAMES", "IN_WATER_KINDS", "JOINTS", "KEYPOINTS", "LABEL_NAMES",
+    "MOTION_KINDS", "MOTION_LABELS",
     "Motion", "MotionClip", "MotionParams", "NO_FALL_KINDS", "Pose", "SEGMENT_FRACTIONS",
     "SIT_EDGE_HANGING_KEYPOINTS", "ankle_flex", "array_to_pose", "com_world", "compose", "draw_kind", "elbow_bend",
     "has_left_quay", "hip_abduct", "hip_flex", "keypoints_world", "knee_bend", "matrix_to_rotvec", "min_body_z",
     "off_quay", "pose_to_array", "quay_penetration", "rest_pose", "rotvec_to_matrix", "sample_motion",
     "shoulder_abduct", "shoulder_flex", "spine_bend", "spine_side_bend", "spine_twist", "stick_figure",
-    "yaw_facing",
+    "with_after_entry", "yaw_facing",
 ]

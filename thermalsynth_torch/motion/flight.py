@@ -11,6 +11,11 @@ body decelerates (critically damped, ``MotionParams.water_stop_time_range_s``,
 a brief plunge) towards a floating depth (COM
 ``MotionParams.float_depth_range`` x H under the surface: head and shoulders
 out), turns upright and treads water, bobbing.
+
+Where the after-entry phase is on (``MotionParams.after_entry_active``), the
+body afloat is drawn as well (:func:`afloat`, from a generator seeded by one
+extra draw, so that configurations without it draw what they drew before):
+treading, still, or limp face down; drifting, bobbing, at a depth of its own.
 """
 from __future__ import annotations
 
@@ -22,8 +27,20 @@ from typing import Protocol
 import numpy as np
 
 from .geometry import penetration
-from .params import Motion, MotionParams, State, uniform_in
-from .pose import blend, matrix_to_rotvec, rot_x, rot_z, rotvec_to_matrix, smoothstep, yaw_facing
+from .params import Motion, MotionParams, State, draw_arm, uniform_in
+from .pose import (
+    Wiggle,
+    blend,
+    leg,
+    matrix_to_rotvec,
+    pose_from,
+    rot_x,
+    rot_z,
+    rotvec_to_matrix,
+    smoothstep,
+    spine_bend,
+    yaw_facing,
+)
 from .quayside import TreadPose
 from .skeleton import com_body, forward_kinematics
 
@@ -72,6 +89,8 @@ class Water:
     tau_rot: float
     bob_amp: float
     bob_f: float
+    drift: np.ndarray | None = None
+    """Horizontal drift velocity (3,), m/s, reached with the stop's time constant; None: none."""
 
     HEADING_JITTER_RAD = (-0.3, 0.3)
     """Floating heading around the direction the body was going."""
@@ -109,6 +128,8 @@ class Water:
         b = self.v0 + a / self.tau_c
         e = math.exp(-tau / self.tau_c)
         c = self.goal + (a + b * tau) * e
+        if self.drift is not None:
+            c += self.drift * (tau - self.tau_c * (1.0 - e))
         c[2] += self.bob_amp * (1.0 - e) ** 2 * math.sin(2.0 * math.pi * self.bob_f * tau)
         return c
 
@@ -118,6 +139,84 @@ class Water:
         coast = rotvec_to_matrix(self.w0 * td * (1.0 - math.exp(-tau / td))) @ self.r0
         s = 1.0 - (1.0 + tau / self.tau_rot) * math.exp(-tau / self.tau_rot)
         return coast @ rotvec_to_matrix(s * matrix_to_rotvec(coast.T @ self.r_float))
+
+
+@dataclasses.dataclass(frozen=True)
+class Afloat:
+    """The draws of the body afloat after entry (:func:`afloat`): ``variant`` (one of
+    ``MotionParams.AFTER_ENTRY_VARIANTS``), COM ``depth_m`` under the surface, ``drift_m_s``
+    (horizontal velocity (vx, vy), m/s, vx <= 0: away from or along the wall), bobbing
+    ``bob_m`` (amplitude, metres) at ``bob_hz``, the face-down pitch ``pitch_rad`` (limp) and
+    the limbs' ``pose`` (treading: the fall's own)."""
+
+    variant: str
+    depth_m: float
+    drift_m_s: tuple[float, float]
+    bob_m: float
+    bob_hz: float
+    pitch_rad: float
+    pose: TreadPose | None
+
+    LIMP_PITCH_RAD = (1.35, 1.6)
+    """Limp: pitched forward from upright (pi/2: lying face down)."""
+    STILL_WIGGLE_SCALE = 0.1
+    """Still: the treading pose's wiggles scaled down to this (a little sway in the waves)."""
+    LIMP_ARMS = ((1.0, 1.6), (0.1, 0.6), (0.1, 0.6))
+    """Limp: arms hanging towards the bottom (shoulder flexion, abduction, elbow; rad)."""
+    LIMP_HIP_RAD, LIMP_KNEE_RAD = (0.0, 0.35), (0.1, 0.6)
+    LIMP_SPINE_RAD, LIMP_NECK_RAD = (0.0, 0.25), (0.2, 0.6)
+    LIMP_WIGGLE_RAD = {"l_shoulder": (0.08, 0.05, 0.0), "r_shoulder": (0.08, 0.05, 0.0),
+                       "l_elbow": (0.1, 0.0, 0.0), "r_elbow": (0.1, 0.0, 0.0),
+                       "l_knee": (0.08, 0.0, 0.0), "r_knee": (0.08, 0.0, 0.0), "neck": (0.05, 0.03, 0.0)}
+    LIMP_WIGGLE_HZ = (0.1, 0.35)
+    """Limp: slow passive limb motion in the waves."""
+
+    @classmethod
+    def sample(cls, rng: np.random.Generator, p: MotionParams, h: float) -> Afloat:
+        w = np.asarray(p.after_entry_variant_weights, dtype=np.float64)
+        variant = p.AFTER_ENTRY_VARIANTS[int(rng.choice(len(w), p=w / w.sum()))]
+        limp = variant == "limp"
+        depth = uniform_in(rng, p.after_entry_limp_depth_range if limp else p.after_entry_depth_range) * h
+        speed = uniform_in(rng, p.after_entry_drift_m_s)
+        ang = math.pi / 2 + float(rng.uniform(0.0, math.pi))  # vx <= 0
+        bob, bob_hz = uniform_in(rng, p.after_entry_bob_m), uniform_in(rng, p.after_entry_bob_hz)
+        pitch, pose = 0.0, None
+        if limp:
+            pitch = uniform_in(rng, cls.LIMP_PITCH_RAD)
+            pose = cls.limp_pose(rng)
+        elif variant == "still":
+            tp = TreadPose.sample(rng)
+            pose = TreadPose(tp.base, dataclasses.replace(tp.wiggle, amp=tp.wiggle.amp * cls.STILL_WIGGLE_SCALE))
+        return cls(variant, depth, (speed * math.cos(ang), speed * math.sin(ang)), bob, bob_hz, pitch, pose)
+
+    @classmethod
+    def limp_pose(cls, rng: np.random.Generator) -> TreadPose:
+        """Face down, limbs hanging and slowly moved by the water (a :class:`TreadPose`: base + wiggle)."""
+        q: dict = {}
+        for side in "lr":
+            q.update(draw_arm(rng, side, cls.LIMP_ARMS))
+            q.update(leg(side, uniform_in(rng, cls.LIMP_HIP_RAD), uniform_in(rng, cls.LIMP_KNEE_RAD), ankle=-0.4))
+        q["spine"] = spine_bend(uniform_in(rng, cls.LIMP_SPINE_RAD))
+        q["neck"] = spine_bend(uniform_in(rng, cls.LIMP_NECK_RAD))
+        return TreadPose(pose_from(q), Wiggle.sample(rng, cls.LIMP_WIGGLE_RAD, cls.LIMP_WIGGLE_HZ))
+
+    def apply(self, water: Water, tread: TreadPose, drop_m: float) -> tuple[Water, TreadPose]:
+        """The fall's water phase and pose with this body afloat."""
+        goal = water.goal.copy()
+        goal[2] = -drop_m - self.depth_m
+        r_float = water.r_float
+        if self.variant == "limp":
+            yaw = math.atan2(r_float[1, 0], r_float[0, 0])
+            r_float = rot_z(yaw) @ rot_x(-self.pitch_rad)
+        water = dataclasses.replace(water, goal=goal, r_float=r_float, bob_amp=self.bob_m, bob_f=self.bob_hz,
+                                    drift=np.array([self.drift_m_s[0], self.drift_m_s[1], 0.0]))
+        return water, tread if self.pose is None else self.pose
+
+    @property
+    def info(self) -> dict[str, float | str]:
+        return {"after_entry_variant": self.variant, "float_depth_m": self.depth_m,
+                "drift_m_s": float(math.hypot(*self.drift_m_s)), "drift_x_m_s": self.drift_m_s[0],
+                "drift_y_m_s": self.drift_m_s[1], "bob_m": self.bob_m, "bob_hz": self.bob_hz}
 
 
 def first_negative(ts: np.ndarray, values: np.ndarray) -> float | None:
@@ -227,6 +326,13 @@ class Fall(Motion):
                              flight.w)
         tread = TreadPose.sample(rng)
         fall = cls(onset, h, t_leave, t_entry, flight, water, tread, uniform_in(rng, cls.TREAD_BLEND_S), {}, {})
+        float_info: dict[str, float | str] = {}
+        if p.after_entry_active:
+            # one extra draw seeds the afloat body's own generator: without the phase, none
+            float_draws = Afloat.sample(np.random.default_rng(int(rng.integers(2 ** 63))), p, h)
+            water, tread = float_draws.apply(water, tread, drop)
+            fall = dataclasses.replace(fall, water=water, tread=tread)
+            float_info = float_draws.info
 
         def lowest(ts: np.ndarray) -> np.ndarray:
             """Lowest keypoint height (m) at the times ``ts``."""
@@ -274,6 +380,7 @@ class Fall(Motion):
                      "release_spin_rad_s": float(np.linalg.norm(flight.w)),
                      "edge_kick_push_m_s": kick[1], "edge_kick_spin_kept": kick[0],
                      "entry_speed_m_s": float(np.linalg.norm(flight.vel(t_entry)))})
+        info.update(float_info)
         return dataclasses.replace(fall, fall_events=events, fall_info=info)
 
     def pose(self, t: float) -> np.ndarray:

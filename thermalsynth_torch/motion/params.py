@@ -40,9 +40,47 @@ MOTION_LABELS: dict[str, int] = {
 """Label of each kind (see :data:`LABEL_NAMES`); the dataset decides the final
 label from the rendering, these are the motion's intent."""
 
-FALL_PHASES: tuple[str, ...] = ("start", "mid_air", "splash")
+FALL_PHASES: tuple[str, ...] = ("start", "mid_air", "splash", "after_entry")
 """Parts of a fall the frames can cover (weights: ``MotionParams.fall_phase_weights``);
-``sample_motion(..., phase="full")`` also starts the clip just before the onset."""
+``sample_motion(..., phase="full")`` also starts the clip just before the onset.
+``after_entry`` (seconds after the COM entered the water, the body afloat) is last, so
+that a zero weight for it draws exactly what the three earlier phases drew before."""
+
+HARBOR_MANNEQUIN_FALL_FRAMES: tuple[int, ...] = (
+    64, 126, 88, 84, 146, 156, 101, 136, 71, 150, 96, 57, 75, 80, 77, 59, 105, 83, 85, 79, 137, 127,
+)
+"""Frames (25 FPS, inclusive ``end - start + 1``) of the 22 annotated mannequin falls of
+jagob/harborfront-vad ``src/data/harbor_mannequin.py`` (fall_01 ... fall_22; the intervals
+ship as ``thermalsynth_torch/data/harbor_mannequin_intervals.json``)."""
+
+EDGE_TO_ENTRY_S: tuple[float, float] = (0.5, 0.9)
+"""Time from the edge to the COM entering the water of a fall from a 1-2.5 m quay, seconds
+(what the builders give: trips ~0.7-0.9 s, jumps and dives ~0.5-0.8 s)."""
+
+AFTER_ENTRY_S: tuple[float, float] = (1.4, 5.7)
+"""Default range of the after-entry duration, seconds after the COM entry: the annotated
+falls last 57-156 frames = 2.28-6.24 s (median 3.46 s) from the edge; minus the longest
+edge-to-entry time of :data:`EDGE_TO_ENTRY_S` from the shortest interval, and the shortest
+from the longest: 2.28 - 0.9 = 1.38 s and 6.24 - 0.5 = 5.74 s, rounded to (1.4, 5.7)."""
+
+
+def with_after_entry(weights: Sequence[float], after_entry_weight: float) -> tuple[float, ...]:
+    """The four phase weights for a share ``after_entry_weight`` (in [0, 1]) of after-entry
+    clips, the other phases keeping their odds among the rest: ``w_i (1 - a)`` for the first
+    three, ``a * sum(w)`` for after_entry. ``a = 0`` gives the three weights exactly, then 0.
+
+    >>> with_after_entry((0.0, 0.5, 0.3), 0.0)
+    (0.0, 0.5, 0.3, 0.0)
+    >>> with_after_entry((0.0, 0.5, 0.3), 0.5)
+    (0.0, 0.25, 0.15, 0.4)
+    """
+    a = float(after_entry_weight)
+    if not (math.isfinite(a) and 0.0 <= a <= 1.0):
+        raise ValueError(f"after_entry_weight must be in [0, 1], got {after_entry_weight!r}")
+    w = tuple(float(x) for x in weights[:3])
+    if a == 0.0:
+        return (*w, 0.0)
+    return (*(x * (1.0 - a) for x in w), a * sum(w))
 
 # --------------------------------------------------------------------------- parameters
 
@@ -78,7 +116,22 @@ class MotionParams:
     are (X < 0); ``swim_speed_range_m_s``: breaststroke speed along the quay.
     Default phase weights, 3 frames at 0.04 s: "start" clips keep the COM
     above the quay level (``has_left_quay`` False), about half of "mid_air"
-    ones and all "splash" ones have left it.
+    ones and all "splash" ones have left it. ``fall_phase_weights`` takes
+    three weights (after_entry 0, as before the phase existed) or four.
+
+    After entry (the fourth phase, :data:`AFTER_ENTRY_S`): each clip draws a
+    duration ``D`` from ``after_entry_s`` (seconds) and puts all its frames in
+    ``[t_com_entry + AFTER_ENTRY_MIN_S, t_com_entry + D]``. The body afloat
+    (drawn only when ``after_entry_motion`` is on: True, or None and the
+    after_entry weight > 0, so that other configurations draw what they drew
+    before): one of ``after_entry_variant_weights`` (``tread``: treading water,
+    arms moving; ``still``: upright, arms and legs still; ``limp``: face down,
+    limbs hanging), drifting at ``after_entry_drift_m_s`` (m/s, horizontal,
+    away from or along the wall, reached with the stop's time constant),
+    bobbing by ``after_entry_bob_m`` (amplitude, metres) at
+    ``after_entry_bob_hz`` (Hz), the COM ``after_entry_depth_range`` (fraction
+    of the height) under the surface upright (head and shoulders out), and
+    ``after_entry_limp_depth_range`` face down (the back at the surface).
 
     :meth:`from_config` builds it from the configuration tree.
     """
@@ -105,12 +158,37 @@ class MotionParams:
     dive_entry_pitch_range_deg: tuple[float, float] = (100.0, 170.0)
     slip_speed_range_m_s: tuple[float, float] = (0.4, 1.2)
     stumble_speed_range_m_s: tuple[float, float] = (0.6, 1.3)
-    fall_phase_weights: tuple[float, float, float] = (0.2, 0.5, 0.3)
+    fall_phase_weights: tuple[float, ...] = (0.2, 0.5, 0.3)
     splash_window_s: float = 0.6
     float_depth_range: tuple[float, float] = (0.25, 0.35)
     water_stop_time_range_s: tuple[float, float] = (0.25, 0.45)
     swim_x_range_m: tuple[float, float] = (-8.0, -1.0)
     swim_speed_range_m_s: tuple[float, float] = (0.3, 0.8)
+    after_entry_s: tuple[float, float] = AFTER_ENTRY_S
+    after_entry_motion: bool | None = None
+    after_entry_variant_weights: tuple[float, float, float] = (0.5, 0.25, 0.25)
+    after_entry_drift_m_s: tuple[float, float] = (0.03, 0.3)
+    after_entry_bob_m: tuple[float, float] = (0.015, 0.06)
+    after_entry_bob_hz: tuple[float, float] = (0.3, 0.9)
+    after_entry_depth_range: tuple[float, float] = (0.2, 0.33)
+    after_entry_limp_depth_range: tuple[float, float] = (0.0, 0.04)
+
+    AFTER_ENTRY_MIN_S = 0.1
+    """The first after-entry frame is at least this long after the COM entry, seconds."""
+    AFTER_ENTRY_VARIANTS = ("tread", "still", "limp")
+
+    @property
+    def phase_weights(self) -> tuple[float, ...]:
+        """``fall_phase_weights`` as one weight per :data:`FALL_PHASES` (three given: after_entry 0)."""
+        w = tuple(float(x) for x in self.fall_phase_weights)
+        return w + (0.0,) * (len(FALL_PHASES) - len(w))
+
+    @property
+    def after_entry_active(self) -> bool:
+        """Whether falls draw the after-entry body (variant, drift, bob, depth)."""
+        if self.after_entry_motion is not None:
+            return bool(self.after_entry_motion)
+        return self.phase_weights[FALL_PHASES.index("after_entry")] > 0.0
 
     def __post_init__(self) -> None:
         def positive(name: str) -> None:
@@ -136,19 +214,35 @@ class MotionParams:
         for name, (lo, hi) in SPAN_BOUNDS.items():
             span(name, lo, hi)
         w = self.fall_phase_weights
-        if (len(w) != len(FALL_PHASES) or any(not math.isfinite(x) or x < 0 for x in w) or sum(w) <= 0):
-            raise ValueError(f"MotionParams.fall_phase_weights must be {len(FALL_PHASES)} weights >= 0 "
+        if (len(w) not in (3, len(FALL_PHASES)) or any(not math.isfinite(x) or x < 0 for x in w) or sum(w) <= 0):
+            raise ValueError(f"MotionParams.fall_phase_weights must be 3 or {len(FALL_PHASES)} weights >= 0 "
                              f"with a positive sum (for {FALL_PHASES}), got {w!r}")
+        v = self.after_entry_variant_weights
+        if (len(v) != len(self.AFTER_ENTRY_VARIANTS) or any(not math.isfinite(x) or x < 0 for x in v)
+                or sum(v) <= 0):
+            raise ValueError(f"MotionParams.after_entry_variant_weights must be {len(self.AFTER_ENTRY_VARIANTS)} "
+                             f"weights >= 0 with a positive sum (for {self.AFTER_ENTRY_VARIANTS}), got {v!r}")
+        if self.after_entry_motion not in (None, True, False):
+            raise ValueError(f"MotionParams.after_entry_motion must be None, True or False, "
+                             f"got {self.after_entry_motion!r}")
 
     @classmethod
     def from_config(cls, motion: MotionConfig, scene: SceneConfig | None = None, **overrides: Any) -> MotionParams:
         """The parameters of ``motion`` (a ``config.MotionConfig``): every MotionConfig field that
         is also a MotionParams field (same name, same units), the quay's ``drop_m``,
         ``wall_batter_m`` and ``quay_y_range`` from ``scene`` (a ``config.SceneConfig``) when given,
-        then ``overrides``. The one way the dataset turns its configuration into motions."""
+        then ``overrides``. The one way the dataset turns its configuration into motions.
+        ``motion.after_entry_weight`` (where the config has it) becomes the fourth phase weight
+        (:func:`with_after_entry`; an override of ``fall_phase_weights`` with three weights gets
+        it too)."""
         names = {f.name for f in dataclasses.fields(cls)}
         kwargs: dict[str, Any] = {f.name: getattr(motion, f.name) for f in dataclasses.fields(motion)
                                   if f.name in names}
+        a = float(getattr(motion, "after_entry_weight", 0.0))
+        w = overrides.pop("fall_phase_weights", cls.fall_phase_weights)
+        if len(w) == 3 and a > 0.0:
+            w = with_after_entry(w, a)
+        kwargs["fall_phase_weights"] = w
         if scene is not None:
             kwargs.update(drop_m=scene.drop_m, wall_batter_m=scene.wall_batter_m,
                           quay_y_range=tuple(scene.quay_y_range))
@@ -167,7 +261,9 @@ SPAN_BOUNDS: dict[str, tuple[float, float]] = {
     "dive_entry_pitch_range_deg": (45.0, 200.0), "slip_speed_range_m_s": (0.05, 3.0),
     "stumble_speed_range_m_s": (0.05, 3.0), "float_depth_range": (0.1, 0.5),
     "water_stop_time_range_s": (0.05, 3.0), "swim_x_range_m": (-math.inf, -0.2),
-    "swim_speed_range_m_s": (0.0, 2.0),
+    "swim_speed_range_m_s": (0.0, 2.0), "after_entry_s": (0.1, 60.0),
+    "after_entry_drift_m_s": (0.0, 2.0), "after_entry_bob_m": (0.0, 0.3), "after_entry_bob_hz": (0.05, 3.0),
+    "after_entry_depth_range": (0.1, 0.45), "after_entry_limp_depth_range": (-0.05, 0.2),
 }
 """Allowed (low, high) bounds of each range field of :class:`MotionParams` (the
 configuration's fields of the same names use the same bounds)."""

@@ -1,0 +1,167 @@
+"""The after-entry phase of falls (the body afloat) and published fall intervals read as published."""
+from __future__ import annotations
+
+import csv
+import dataclasses
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from thermalsynth_torch import ThermalSynthDataset, load_config
+from thermalsynth_torch.motion import (
+    AFTER_ENTRY_S,
+    BUILDERS,
+    FALL_KINDS,
+    FALL_PHASES,
+    HARBOR_MANNEQUIN_FALL_FRAMES,
+    MotionParams,
+    com_world,
+    has_left_quay,
+    sample_motion,
+    with_after_entry,
+)
+from thermalsynth_torch.motion.skeleton import com_body
+from thermalsynth_torch.realdata import DataError, FrameGeometry, SequencesFolder, published_intervals, write_labels
+
+AFTER = MotionParams(fall_phase_weights=(0.0, 0.0, 0.0, 1.0))
+
+
+def test_after_entry_is_the_last_phase_and_a_zero_weight_draws_as_before():
+    assert FALL_PHASES[-1] == "after_entry" and FALL_PHASES[:3] == ("start", "mid_air", "splash")
+    assert with_after_entry((0.0, 0.5, 0.3), 0.0) == (0.0, 0.5, 0.3, 0.0)
+    assert with_after_entry((0.0, 0.5, 0.3), 0.25) == pytest.approx((0.0, 0.375, 0.225, 0.2))
+    for kind in FALL_KINDS:
+        a = sample_motion(kind, np.random.default_rng(7), MotionParams(fall_phase_weights=(0.0, 0.5, 0.3)))
+        b = sample_motion(kind, np.random.default_rng(7), MotionParams(fall_phase_weights=(0.0, 0.5, 0.3, 0.0)))
+        assert a.phase == b.phase and np.array_equal(a.body_to_world, b.body_to_world)
+        assert "after_entry_variant" not in a.info  # no afloat draws without the phase
+
+
+def test_from_config_adds_the_after_entry_weight():
+    cfg = load_config(None, ["motion.after_entry_weight=0.5", "motion.after_entry_s=[2.0,3.0]"])
+    p = MotionParams.from_config(cfg.motion, cfg.scene, fall_phase_weights=(0.0, 0.5, 0.3))
+    assert p.phase_weights == pytest.approx((0.0, 0.25, 0.15, 0.4)) and p.after_entry_s == (2.0, 3.0)
+    assert p.after_entry_active
+    base = MotionParams.from_config(load_config(None).motion, fall_phase_weights=(0.0, 0.5, 0.3))
+    assert base.fall_phase_weights == (0.0, 0.5, 0.3) and not base.after_entry_active
+
+
+def test_default_duration_is_the_intervals_minus_the_flight():
+    frames = np.array(HARBOR_MANNEQUIN_FALL_FRAMES)
+    assert len(frames) == 22 and frames.min() == 57 and frames.max() == 156
+    # 57 / 25 - 0.9 = 1.38 s and 156 / 25 - 0.5 = 5.74 s
+    assert AFTER_ENTRY_S == (round(57 / 25 - 0.9, 1), round(156 / 25 - 0.5, 1)) == (1.4, 5.7)
+    data = published_intervals("harbor_mannequin")
+    assert [b - a + 1 for _, a, b in data["intervals"]] == list(frames)
+    assert data["fps"] == 25 and data["offset"] == 1
+
+
+@pytest.mark.parametrize("kind", FALL_KINDS)
+def test_after_entry_frames_lie_after_the_entry_within_the_duration(kind):
+    rng = np.random.default_rng(3)
+    p = dataclasses.replace(AFTER, after_entry_s=(1.0, 2.5))
+    for _ in range(6):
+        m = sample_motion(kind, rng, p, 3)
+        assert m.phase == "after_entry"
+        since = m.times_s - m.events["t_com_entry"]
+        assert since.min() >= p.AFTER_ENTRY_MIN_S - 1e-9 and since.max() <= 2.5 + 1e-9
+        assert has_left_quay(m)
+        # the COM is beyond the wall's foot, in the water
+        com = com_world(m)
+        assert np.all(com[:, 0] < -m.wall_batter_m) and np.all(com[:, 2] < -m.drop_m + 0.2)
+
+
+def test_drift_bob_and_depth_within_their_ranges():
+    """Long after the stop (exp(-t / tau) ~ 0) the COM moves at the drift velocity and bobs
+    about the floating depth: checked on the state itself, against the drawn values."""
+    p = AFTER
+    h = 1.75
+    seen = set()
+    for seed in range(24):
+        fall = BUILDERS[FALL_KINDS[seed % 5]](np.random.default_rng(seed), p, h, 0.08)
+        info = fall.info
+        seen.add(info["after_entry_variant"])
+        assert p.after_entry_drift_m_s[0] <= info["drift_m_s"] <= p.after_entry_drift_m_s[1]
+        assert info["drift_x_m_s"] <= 0.0  # away from or along the wall
+        assert p.after_entry_bob_m[0] <= info["bob_m"] <= p.after_entry_bob_m[1]
+        assert p.after_entry_bob_hz[0] <= info["bob_hz"] <= p.after_entry_bob_hz[1]
+        depth_range = p.after_entry_limp_depth_range if info["after_entry_variant"] == "limp" \
+            else p.after_entry_depth_range
+        assert depth_range[0] * h <= info["float_depth_m"] <= depth_range[1] * h
+        t0 = fall.events["t_com_entry"] + 8.0
+
+        def com(t, fall=fall):
+            r, o, _ = fall.state(t)
+            return r @ com_body(h) + o
+
+        c0, c1 = com(t0), com(t0 + 1.0)
+        assert c1[:2] - c0[:2] == pytest.approx([info["drift_x_m_s"], info["drift_y_m_s"]], abs=1e-3)
+        zs = np.array([com(t0 + k * 0.01)[2] for k in range(int(200 / info["bob_hz"]) + 1)])
+        mid = -p.drop_m - info["float_depth_m"]
+        assert (zs.max() - mid) == pytest.approx(info["bob_m"], abs=2e-3)
+        assert (mid - zs.min()) == pytest.approx(info["bob_m"], abs=2e-3)
+    assert seen == {"tread", "still", "limp"}
+
+
+def test_dataset_after_entry_clips_are_visible_falls():
+    cfg = load_config(None, ["motion.after_entry_weight=1.0", "motion.fall_ratio=1.0", "background.n_clips=2"])
+    ds = ThermalSynthDataset(cfg, split="train", return_meta=True)
+    lo, hi = cfg.motion.after_entry_s
+    dt = cfg.motion.frame_interval_s
+    for i in range(3):
+        _clip, label, meta = ds.sample(i)
+        assert int(label) == 1 and meta["kind"] in FALL_KINDS
+        assert meta["visible_px"] >= cfg.dataset.min_visible_px
+        first = -meta["events"]["t_com_entry"]  # seconds from the entry to the first frame
+        assert first >= MotionParams.AFTER_ENTRY_MIN_S - 1e-9
+        assert first + (cfg.clip.n_frames - 1) * dt <= hi + 1e-9
+
+
+# --------------------------------------------------------------------------- published intervals
+
+
+def _frames(folder, n):
+    folder.mkdir(parents=True)
+    for i in range(n):
+        Image.fromarray(np.full((8, 6), i % 256, np.uint8)).save(folder / f"{i:05d}.png")
+
+
+GEOM = FrameGeometry((288, 384), (8, 6), np.eye(3))
+
+
+def test_offset_column_maps_published_numbers_to_indices(tmp_path):
+    _frames(tmp_path / "s", 6)
+    with open(tmp_path / "labels.csv", "w", newline="") as fh:
+        csv.writer(fh).writerows([["sequence", "start", "end", "offset"], ["s", 1, 2, 1]])
+    got = {s.ident: s.label for s in SequencesFolder(tmp_path, GEOM, 3, stride=1, min_overlap=2)}
+    # index = number + 1: frames 2-3 are the fall
+    assert got == {"s:0-2": 0, "s:1-3": 1, "s:2-4": 1, "s:3-5": 0}
+    with open(tmp_path / "labels.csv", "w", newline="") as fh:
+        csv.writer(fh).writerows([["sequence", "start", "end", "offset"], ["s", 0, 1, -1]])
+    with pytest.raises(DataError, match="offset -1 starts before frame 0"):
+        SequencesFolder(tmp_path, GEOM, 3)
+    with open(tmp_path / "labels.csv", "w", newline="") as fh:
+        csv.writer(fh).writerows([["sequence", "start", "end", "offset"], ["s", 0, 1, "x"]])
+    with pytest.raises(DataError, match="offset must be an integer"):
+        SequencesFolder(tmp_path, GEOM, 3)
+
+
+def test_shipped_intervals_round_trip_through_the_sequences_reader(tmp_path):
+    # fall_10 is [0, 149] as published: frames 1-150 of the copy with offset 1
+    _frames(tmp_path / "fall_10", 153)
+    path = write_labels(tmp_path)
+    rows = list(csv.reader(open(path)))
+    assert rows == [["sequence", "start", "end", "offset"], ["fall_10", "0", "149", "1"]]
+    seq = SequencesFolder(tmp_path, GEOM, 3, stride=1, min_overlap=3)
+    got = {s.ident: s.label for s in seq}
+    want = np.zeros(153, bool)
+    want[1:151] = True
+    assert got == {f"fall_10:{i}-{i + 2}": int(want[i:i + 3].all()) for i in range(151)}
+    assert got["fall_10:0-2"] == 0 and got["fall_10:1-3"] == 1 and got["fall_10:148-150"] == 1
+    assert got["fall_10:149-151"] == 0
+    write_labels(tmp_path, offset=0)  # the same intervals read 0-based: one frame earlier
+    got0 = {s.ident: s.label for s in SequencesFolder(tmp_path, GEOM, 3, stride=1, min_overlap=3)}
+    assert got0["fall_10:0-2"] == 1 and got0["fall_10:148-150"] == 0
+    with pytest.raises(DataError, match="none of the sequences"):
+        write_labels(tmp_path / "fall_10")
