@@ -42,8 +42,11 @@ import numpy as np
 import torch
 import yaml
 
+from .backgrounds.base import BackgroundClip
+from .backgrounds.folder import ltd_name_timestamp
 from .config import Config, ConfigError, config_from_dict, load_config
 from .contrast import person_contrast
+from .display import ThermalConditions
 from .imagefiles import read_grey
 from .people import sample_phenotype
 from .roi import JPEG_ALIGN, Box, align_box
@@ -65,6 +68,11 @@ DEFAULT_GAINS = tuple(float(g) for g in np.geomspace(0.02, 1.0, 25))
 
 DEFAULT_LEVELS = (0.0, 10.0, 20.0, 30.0, 45.0, 60.0)
 """Coarse grid of L, 8-bit levels."""
+
+AGC_GAIN_RANGE = (0.1, 10.0)
+"""The coarse log grid's ends of G for ``shader.display: agc``, where G weighs
+the radiance *above the scene's air* (tens of W m^-2) instead of the absolute
+radiance (hundreds), so the fitted values are larger."""
 
 LOSSES = ("wasserstein", "quantiles")
 
@@ -246,7 +254,13 @@ def synthetic_contrasts(cfg: Config, st: WorkerState, people: Sequence[Synthetic
     torch.set_num_threads(1)
     try:
         for k, p in enumerate(people):
-            comp = composite_person(cfg, st_g, p.background, p.layers, np.random.default_rng(p.seed), p.seed)
+            rng = np.random.default_rng(p.seed)
+            cond = None
+            if cfg.people.preset == "insulated":
+                # the frame's own date (LTD file names carry it), the rest from the priors
+                clip = BackgroundClip(p.background.astype(np.uint8), p.frame, timestamp=ltd_name_timestamp(p.frame))
+                cond = ThermalConditions.of_clip(clip, rng)
+            comp = composite_person(cfg, st_g, p.background, p.layers, rng, p.seed, cond=cond)
             out[k] = person_contrast(comp[0], p.layers.mask[0])
     finally:
         torch.set_num_threads(n_threads)
@@ -423,7 +437,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-n", type=int, default=150, help="synthetic people to render (default 150)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the synthetic people")
     ap.add_argument("--gains", type=int, default=len(DEFAULT_GAINS),
-                    help="points of the coarse log grid of G over 0.02..1.0 (default 25)")
+                    help="points of the coarse log grid of G over 0.02..1.0 (shader.display agc: 0.1..10; "
+                         "default 25)")
     ap.add_argument("--levels", type=_floats, default=list(DEFAULT_LEVELS),
                     help="coarse grid of L, comma-separated levels (default 0,10,20,30,45,60)")
     ap.add_argument("--refine", type=int, default=7, help="points per axis of the fine grid (< 2: none)")
@@ -449,7 +464,8 @@ def main(argv: list[str] | None = None) -> int:
     t_render = time.perf_counter() - t0
     g0, l0 = cfg.shader.gain, cfg.shader.level
     before = synthetic_contrasts(cfg, st, people, g0, l0)
-    gains = np.geomspace(DEFAULT_GAINS[0], DEFAULT_GAINS[-1], args.gains)
+    g_lo, g_hi = AGC_GAIN_RANGE if cfg.shader.display == "agc" else (DEFAULT_GAINS[0], DEFAULT_GAINS[-1])
+    gains = np.geomspace(g_lo, g_hi, args.gains)
     fit = fit_display(cfg, st, people, real, gains, args.levels, args.loss, args.refine)
     after = synthetic_contrasts(cfg, st, people, fit.gain, fit.level)
     t_fit = time.perf_counter() - t0 - t_render

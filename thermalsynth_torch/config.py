@@ -65,6 +65,10 @@ class ShaderConfig:
     blend_factor_on: str = _f("color", choices=("color", "material"), doc="which emissivity gets the factor")
     gain: float = _f(0.05, ge=0.0, le=100.0, doc="G of Eq. 4, 8-bit levels per W m^-2")
     level: float = _f(20.0, ge=-255.0, le=255.0, doc="L of Eq. 4, 8-bit levels")
+    display: str = _f("paper", choices=("paper", "agc"),
+                      doc="paper: Eq. 4 on the absolute radiance, screen-composited (Eq. 5); agc: the camera's "
+                          "automatic gain, radiance above the scene's air temperature over the frame's median "
+                          "level, composited over the background (thermalsynth_torch.display)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -190,8 +194,11 @@ class SceneConfig:
 class PeopleConfig:
     """Bodies, clothing and their thermal parameters (part-based shading)."""
 
-    preset: str = _f("part_based", choices=("part_based", "paper"),
-                     doc="paper: uniform emissivity 0.972 and 300.5 K on the whole figure")
+    preset: str = _f("part_based", choices=("part_based", "paper", "insulated"),
+                     doc="paper: uniform emissivity 0.972 and 300.5 K on the whole figure; part_based: skin and "
+                         "clothing temperatures from the ranges below; insulated: from the clip's air temperature "
+                         "through the clothing's insulation, wet parts cooling after entry, mannequins "
+                         "(thermalsynth_torch.display)")
     skin_temperature_k: float = _f(306.0, gt=0.0, le=400.0, doc="bare skin (head, hands), kelvin")
     clothing_temperature_k: tuple = _f((298.0, 303.0), range=True, gt=0.0, le=400.0,
                                        doc="[min, max] clothing surface temperature, kelvin")
@@ -202,6 +209,34 @@ class PeopleConfig:
     contrast_range: tuple = _f((1.0, 1.0), range=True, gt=0.0, le=20.0,
                                doc="[min, max] per-clip multiplier of the shader gain G (log-uniform): people from "
                                    "faint to saturated; [1, 1] draws nothing")
+    clothing_clo_cold: tuple = _f((1.5, 3.0), range=True, ge=0.0, le=6.0,
+                                  doc="insulated: [min, max] clothing insulation at -10 C air and below, clo")
+    clothing_clo_warm: tuple = _f((0.3, 1.0), range=True, ge=0.0, le=6.0,
+                                  doc="insulated: [min, max] clothing insulation at 25 C air and above, clo "
+                                      "(linear in between)")
+    mannequin_ratio: float = _f(0.0, ge=0.0, le=1.0,
+                                doc="insulated: share of fall clips with a mannequin at air temperature instead of "
+                                    "a person (still a fall); 0 draws nothing")
+    mannequin_offset_k: tuple = _f((-3.0, 3.0), range=True, ge=-30.0, le=30.0,
+                                   doc="mannequin surface minus air temperature, kelvin")
+    mannequin_emissivity: tuple = _f((0.85, 0.95), range=True, ge=0.0, le=1.0,
+                                     doc="mannequin emissivity (plastics, fabric)")
+    mannequin_articulation: tuple = _f((0.0, 0.4), range=True, ge=0.0, le=1.0,
+                                       doc="how far a mannequin's limbs follow the fall's motion: 0 rigid "
+                                           "(the rest pose in every frame), 1 the person's full motion")
+    wet_time_constant_s: tuple = _f((1.0, 4.0), range=True, gt=0.0, le=600.0,
+                                    doc="insulated: time constant of the cooling after the body enters the water, s")
+    wet_residual: tuple = _f((0.2, 0.5), range=True, ge=0.0, le=1.0,
+                             doc="insulated: fraction of the dry-minus-water temperature a wet surface keeps")
+    bystander_ratio: float = _f(0.0, ge=0.0, le=1.0,
+                                doc="share of clips with a person that also show 1..max_bystanders other people on "
+                                    "the quay (motion.no_fall_kinds), drawn in the same pass; the label is the main "
+                                    "person's; 0 draws nothing")
+    max_bystanders: int = _f(3, ge=1, le=16, doc="most bystanders in one clip")
+    reflections: bool = _f(False, doc="people above the water show mirrored in it (needs shader.display: agc)")
+    water_reflectance: tuple = _f((0.05, 0.25), range=True, ge=0.0, le=1.0,
+                                  doc="share of a person's contrast its reflection shows (1 - the water's "
+                                      "emissivity at the camera's grazing angle), per clip")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -616,6 +651,15 @@ def _validate_semantics(cfg: Config) -> None:
             f"shader.material: {cfg.shader.material!r} is not a known material; "
             f"known: {', '.join(sorted(MATERIAL_EMISSIVITY))} (or set shader.material_emissivity)"
         )
+    if cfg.people.mannequin_ratio > 0 and cfg.people.preset != "insulated":
+        raise ConfigError(f"people.mannequin_ratio: {cfg.people.mannequin_ratio} needs people.preset: insulated "
+                          f"(a mannequin is at the air temperature of the scene), got {cfg.people.preset!r}")
+    if cfg.shader.display == "agc" and cfg.people.preset != "insulated":
+        raise ConfigError(f"shader.display: 'agc' shows temperatures relative to the scene's air, which needs "
+                          f"people.preset: insulated, got {cfg.people.preset!r}")
+    if cfg.people.reflections and cfg.shader.display != "agc":
+        raise ConfigError("people.reflections: true needs shader.display: agc (a reflection shows a share of the "
+                          f"person's contrast over the scene), got {cfg.shader.display!r}")
     if cfg.background.source in ("folder", "stills", "ltd") and not cfg.background.path:
         raise ConfigError(f"background.path: required when background.source is {cfg.background.source!r}")
     if cfg.background.source == "mixed" and not cfg.background.mix:

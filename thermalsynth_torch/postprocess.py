@@ -147,9 +147,26 @@ _DEGRADE_DEFAULTS = {k: v.default for k, v in inspect.signature(degrade_foregrou
 """The post-processing settings :func:`degrade_and_composite` fills in (blur, noise, JPEG)."""
 
 
+COMPOSITES = ("screen", "over")
+"""How the degraded foreground meets the background: ``screen`` (Eq. 5, never
+darker than the background) or ``over`` (premultiplied alpha,
+``C = B (1 - a) + F'`` with ``a`` the mask blurred like the foreground and
+``F'`` the degraded premultiplied foreground: a person colder than the
+background shows darker; the ``agc`` display)."""
+
+
+def _composite(x: Tensor, mask: Tensor, bg: Tensor, mode: str, blur_kernel: int, blur_sigma: float) -> Tensor:
+    """``x`` (degraded foreground) onto ``bg``; ``mask`` the unblurred coverage (``over`` only)."""
+    if mode == "screen":
+        return screen_unchecked(x, bg)
+    alpha = gaussian_blur(mask, blur_kernel, blur_sigma)
+    return (bg * (1.0 - alpha) + x).clamp(0.0, 255.0)
+
+
 def degrade_and_composite(fg: Tensor, mask: Tensor, bg: Tensor, seed: Tensor | int = 0,
-                          use_roi: bool = True, roi_margin: int = 8, **params) -> Tensor:
-    """Post-process the foreground and screen-composite it onto ``bg``.
+                          use_roi: bool = True, roi_margin: int = 8, composite: str = "screen", **params) -> Tensor:
+    """Post-process the foreground and composite it onto ``bg`` (``composite``:
+    one of :data:`COMPOSITES`; ``screen`` is the paper's Eq. 5).
 
     Args:
         fg: ``(B, T, H, W)`` shaded foreground, 8-bit levels, 0 off the person.
@@ -173,10 +190,13 @@ def degrade_and_composite(fg: Tensor, mask: Tensor, bg: Tensor, seed: Tensor | i
     # holds it. The steps below then run unchecked.
     for name, t in (("fg", fg), ("mask", mask), ("bg", bg)):
         require_finite(f"degrade_and_composite {name}", t)
+    if composite not in COMPOSITES:
+        raise ValueError(f"composite must be one of {COMPOSITES}, got {composite!r}")
     frame = (fg.shape[-2], fg.shape[-1])
     p = {**_DEGRADE_DEFAULTS, **params}
     if not use_roi:
-        return screen_unchecked(_degrade(fg, mask, seed, origin=(0, 0), **p), bg)
+        return _composite(_degrade(fg, mask, seed, origin=(0, 0), **p), mask, bg, composite, p["blur_kernel"],
+                          p["blur_sigma"])
     box = roi_box(mask, roi_margin)
     if box is None:
         # Nothing of the person is in view: no blur, noise or JPEG to do.
@@ -188,8 +208,19 @@ def degrade_and_composite(fg: Tensor, mask: Tensor, bg: Tensor, seed: Tensor | i
     x = _degrade(fg_box, box.crop(mask), seed, origin=(box.y0, box.x0), **{**p, "blur_kernel": 1, "blur_sigma": 0.0})
     out = bg.clone()
     r, c = box.slices()
-    out[..., r, c] = screen_unchecked(x, box.crop(bg))
+    if composite == "screen":
+        out[..., r, c] = screen_unchecked(x, box.crop(bg))
+    else:
+        alpha = inner.crop(gaussian_blur(outer.crop(mask), p["blur_kernel"], p["blur_sigma"]))
+        out[..., r, c] = (box.crop(bg) * (1.0 - alpha) + x).clamp(0.0, 255.0)
     return out
+
+
+def composite_mode(shader_cfg) -> str:
+    """The composite of a :class:`~thermalsynth_torch.config.ShaderConfig`'s
+    display: ``over`` for ``agc`` (a person may be darker than the scene),
+    the paper's ``screen`` otherwise."""
+    return "over" if shader_cfg.display == "agc" else "screen"
 
 
 class ForegroundPipeline(nn.Module):
@@ -197,8 +228,12 @@ class ForegroundPipeline(nn.Module):
 
     def __init__(self, blur_kernel: int = 3, blur_sigma: float = BLUR_SIGMA_121, noise_amount: float = 0.1,
                  noise_low: float = 0.0, noise_high: float = 255.0, jpeg_quality: int = 5,
-                 jpeg_backend: str = "opencv", roi_margin: int = 8, use_roi: bool = True) -> None:
+                 jpeg_backend: str = "opencv", roi_margin: int = 8, use_roi: bool = True,
+                 composite: str = "screen") -> None:
         super().__init__()
+        if composite not in COMPOSITES:
+            raise ValueError(f"composite must be one of {COMPOSITES}, got {composite!r}")
+        self.composite = composite
         self.params = dict(blur_kernel=blur_kernel, blur_sigma=blur_sigma, noise_amount=noise_amount,
                            noise_low=noise_low, noise_high=noise_high, jpeg_quality=jpeg_quality,
                            jpeg_backend=jpeg_backend)
@@ -206,10 +241,12 @@ class ForegroundPipeline(nn.Module):
         self.use_roi = use_roi
 
     @classmethod
-    def from_config(cls, cfg) -> ForegroundPipeline:
-        """From a :class:`~thermalsynth_torch.config.PostprocessConfig`."""
+    def from_config(cls, cfg, composite: str = "screen") -> ForegroundPipeline:
+        """From a :class:`~thermalsynth_torch.config.PostprocessConfig` (``composite``:
+        see :data:`COMPOSITES`; :func:`composite_mode` gives the config's)."""
         return cls(cfg.blur_kernel, cfg.blur_sigma, cfg.noise_amount, cfg.noise_low, cfg.noise_high,
-                   cfg.jpeg_quality, cfg.jpeg_backend, cfg.roi_margin, cfg.use_roi)
+                   cfg.jpeg_quality, cfg.jpeg_backend, cfg.roi_margin, cfg.use_roi, composite)
 
     def forward(self, fg: Tensor, mask: Tensor, bg: Tensor, seed: Tensor | int = 0) -> Tensor:
-        return degrade_and_composite(fg, mask, bg, seed, self.use_roi, self.roi_margin, **self.params)
+        return degrade_and_composite(fg, mask, bg, seed, self.use_roi, self.roi_margin, self.composite,
+                                     **self.params)

@@ -19,13 +19,38 @@ import torch
 from .backgrounds.base import BackgroundClip
 from .camera import PinholeCamera, projected_box
 from .config import Config
-from .motion import MotionClip, MotionParams, com_world, draw_kind, has_left_quay, keypoints_world, sample_motion
+from .crowd import (
+    mirror_on_water,
+    people_box,
+    person_index,
+    person_meshes,
+    reflection_occluders,
+    render_people,
+    union_of,
+    wave_smear,
+)
+from .display import Appearance, ThermalConditions, agc_gain_factor, scene_relative_levels
+from .distractors import KINDS as DISTRACTOR_KINDS
+from .distractors import DistractorParams, draw_distractors
+from .motion import (
+    MotionClip,
+    MotionParams,
+    array_to_pose,
+    com_world,
+    draw_kind,
+    has_left_quay,
+    keypoints_world,
+    pose_to_array,
+    rest_pose,
+    sample_motion,
+)
+from .motion.pose import blend
 from .people import PARTS, Phenotype, choose_lod, sample_phenotype
 from .render import RenderMesh, get_worker_renderer
 from .roi import JPEG_ALIGN, Box, align_box
 from .scene import HarbourScene
 from .sensor import SensorParams, apply_sensor, log_uniform, shaken_homographies
-from .shader import MATERIAL_EMISSIVITY, PAPER_BODY_TEMPERATURE_K
+from .shader import MATERIAL_EMISSIVITY, PAPER_BODY_TEMPERATURE_K, blend_emissivity, color_emissivity, luminance
 from .warp import water_warp, water_warp_opencv
 from .worker import WorkerState, occluder_meshes  # noqa: F401  (occluder_meshes: re-exported, it lived here)
 
@@ -111,11 +136,8 @@ def _projected_height_px(camera: PinholeCamera, m: np.ndarray, height_m: float) 
     return float(np.linalg.norm(uv[1] - uv[0]))
 
 
-def union_box(boxes: list[Box | None]) -> Box | None:
-    b = [x for x in boxes if x is not None]
-    if not b:
-        return None
-    return Box(min(x.y0 for x in b), max(x.y1 for x in b), min(x.x0 for x in b), max(x.x1 for x in b))
+union_box = union_of
+"""The smallest box holding every box given (:func:`~thermalsynth_torch.crowd.union_of`)."""
 
 
 def _intersects(a: Box, b: Box) -> bool:
@@ -163,14 +185,25 @@ def stick_figure_submerged(motion: MotionClip, drop_m: float) -> bool:
     return bool(keypoints_world(motion)[:, :, 2].max() < -drop_m - SUBMERGED_MARGIN_M)
 
 
-def pose_person(cfg: Config, st: WorkerState, kind: str, phen: Phenotype, motion: MotionClip) -> Person:
-    """Skin the body in every frame's pose and place it in the world."""
+def mannequin_poses(motion: MotionClip, articulation: float) -> list[dict]:
+    """A mannequin's poses: each joint a fraction ``articulation`` in [0, 1] of
+    the way from the rest pose (0: rigid, the same rest pose in every frame)
+    to the motion's (1: a person's motion); the body's path is the motion's."""
+    rest = pose_to_array(rest_pose())
+    return [array_to_pose(blend(rest, pose_to_array(q), articulation)) for q in motion.poses]
+
+
+def pose_person(cfg: Config, st: WorkerState, kind: str, phen: Phenotype, motion: MotionClip,
+                articulation: float | None = None) -> Person:
+    """Skin the body in every frame's pose and place it in the world; with
+    ``articulation`` a mannequin's stiff poses (:func:`mannequin_poses`)."""
     if cfg.people.lod == "auto":
         px = max(_projected_height_px(st.scene.camera, m, phen.height_m) for m in motion.body_to_world)
         lod = choose_lod(px)
     else:
         lod = cfg.people.lod
-    meshes = st.body.posed_meshes(phen, list(motion.poses), lod)
+    poses = list(motion.poses) if articulation is None else mannequin_poses(motion, articulation)
+    meshes = st.body.posed_meshes(phen, poses, lod)
     verts = [_transform(m, bm.vertices) for m, bm in zip(motion.body_to_world, meshes, strict=True)]
     return Person(kind, phen, motion, lod, verts, meshes[0].faces, meshes[0].face_part)
 
@@ -269,6 +302,7 @@ class PersonLayers:
     part: np.ndarray
     mask: np.ndarray
     box: Box
+    albedo_parts: np.ndarray | None = None  # (len(PARTS), 3) clothing albedo the person was rendered with
 
 
 def person_layers(cfg: Config, st: WorkerState, person: Person, occlusion: np.ndarray,
@@ -286,7 +320,85 @@ def person_layers(cfg: Config, st: WorkerState, person: Person, occlusion: np.nd
     albedo, part, mask = _render_person(st, person, albedo_parts, box if cfg.scene.render_roi else Box(0, h, 0, w))
     mask *= ~occlusion
     part[mask == 0] = -1
+    return PersonLayers(albedo, part, mask, box, albedo_parts)
+
+
+def draw_bystanders(cfg: Config, st: WorkerState, rng: np.random.Generator) -> list[Person]:
+    """Other people on the quay (``people.bystander_ratio`` of the clips with a
+    person; 1..``people.max_bystanders`` of ``motion.no_fall_kinds``), posed;
+    no draw when the ratio is 0."""
+    pc, mc = cfg.people, cfg.motion
+    if pc.bystander_ratio <= 0 or not mc.no_fall_kinds or rng.uniform() >= pc.bystander_ratio:
+        return []
+    out = []
+    for _ in range(int(rng.integers(1, pc.max_bystanders + 1))):
+        kind = str(rng.choice(mc.no_fall_kinds))
+        phen = sample_phenotype(rng)
+        out.append(pose_person(cfg, st, kind, phen, draw_motion(cfg, rng, kind, phen)))
+    return out
+
+
+def crowd_layers(cfg: Config, st: WorkerState, crowd: list[Person], main: PersonLayers | None,
+                 occlusion: np.ndarray, rng: np.random.Generator) -> PersonLayers | None:
+    """The layers of the main person ``crowd[0]`` (already rendered alone as
+    ``main``, or None) and its bystanders, all drawn in one pass per frame,
+    person ``k``'s part ids offset by ``k * len(PARTS)``; the main person keeps
+    its clothing, each bystander draws its own. ``main`` when the crowd's box
+    misses the water region."""
+    h, w = st.scene.frame_size
+    box = people_box(st.scene.camera, (h, w), [p.vertices_world for p in crowd], ROI_MARGIN_PX)
+    if box is None or not _intersects(box, water_box(st.scene)):
+        return main
+    tables = [main.albedo_parts if k == 0 and main is not None else sample_clothing(rng, len(PARTS), PARTS)
+              for k in range(len(crowd))]
+    meshes = [person_meshes(p.vertices_world, p.faces, p.face_part, tables[k], k, f"person {k}")
+              for k, p in enumerate(crowd)]
+    per_frame = [[m[i] for m in meshes] for i in range(len(crowd[0].vertices_world))]
+    albedo, part, mask = render_people(st, per_frame, box if cfg.scene.render_roi else Box(0, h, 0, w), st.occluders)
+    mask *= ~occlusion
+    part[mask == 0] = -1
     return PersonLayers(albedo, part, mask, box)
+
+
+REFLECTION_ALBEDO = 0.5
+"""Grey albedo of a mirrored body: at a few per cent of the contrast, Eq. 2-3's
+colour emissivity detail does not show."""
+
+
+def add_reflections(cfg: Config, st: WorkerState, comp: np.ndarray, crowd: list[Person], looks: list[Appearance],
+                    cond: ThermalConditions, t_wets: list[np.ndarray | None], people_mask: np.ndarray,
+                    occlusion: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """``comp`` (T, H, W) 8-bit levels with the people's reflections on the
+    water added (:mod:`~thermalsynth_torch.crowd`): each person above the
+    water mirrored about it, rendered with the quay as occluder, shaded with a
+    share ``people.water_reflectance`` (drawn from ``rng``) of its contrast
+    over the scene, smeared by the waves; never over a person
+    (``people_mask``) or a near occluder."""
+    drop = cfg.scene.drop_m
+    mirrored = [[mirror_on_water(v, drop) for v in p.vertices_world] for p in crowd]
+    h, w = st.scene.frame_size
+    box = people_box(st.scene.camera, (h, w), [[v for v in vs if v is not None] for vs in mirrored], ROI_MARGIN_PX)
+    if box is None or not _intersects(box, water_box(st.scene)):
+        return comp
+    grey = np.full((len(PARTS), 3), REFLECTION_ALBEDO, np.float32)
+    per_frame = []
+    for i in range(comp.shape[0]):
+        per_frame.append([person_meshes([mirrored[k][i]], p.faces, p.face_part, grey, k, f"reflection {k}")[0]
+                          for k, p in enumerate(crowd) if mirrored[k][i] is not None])
+    albedo, part, mask = render_people(st, per_frame, box, reflection_occluders(st.occluders))
+    r, c = box.slices()
+    keep = mask[:, r, c] * (1.0 - people_mask[:, r, c]) * ~occlusion[r, c]
+    if not keep.any():
+        return comp
+    part_roi = np.where(keep > 0, part[:, r, c], -1).astype(np.int16)
+    eps, temp = people_maps(cfg, rng, part_roi, looks, cond, t_wets)
+    rho = float(rng.uniform(*cfg.people.water_reflectance))
+    lev = shade_agc(st, np.ascontiguousarray(albedo[:, :, r, c]), eps, temp, cond, 128.0 - st.shader.level, 1.0)
+    delta = (lev.numpy() - 128.0) * rho * keep
+    out = comp.copy()
+    out[:, r, c] = np.clip(out[:, r, c] + wave_smear(delta.astype(np.float32), rng, cfg.motion.frame_interval_s),
+                           0.0, 255.0)
+    return out
 
 
 def visible_water_px(layers: PersonLayers, st: WorkerState, cfg: Config) -> int:
@@ -294,20 +406,91 @@ def visible_water_px(layers: PersonLayers, st: WorkerState, cfg: Config) -> int:
     return int((_warp_frames(layers.mask, st, cfg) > 0.5).sum(axis=(1, 2)).max())
 
 
+SKIN_PART_IDS = [i for i, n in enumerate(PARTS) if n in ("head", "hand")]
+"""Part ids of bare skin (head, hands)."""
+
+
+def people_maps(cfg: Config, rng: np.random.Generator, part: np.ndarray, looks: list[Appearance] | None,
+                cond: ThermalConditions | None, t_wets: list[np.ndarray | None]) -> tuple[np.ndarray, np.ndarray]:
+    """Emissivity and temperature (kelvin) maps, float32 like ``part``, of
+    several people whose part ids are offset per person
+    (:func:`~thermalsynth_torch.crowd.person_index`): person ``k`` from
+    ``looks[k]`` (``insulated``) or its own :func:`thermal_maps` draws."""
+    who, local = person_index(part)
+    eps = np.zeros(part.shape, np.float32)
+    temp = np.zeros(part.shape, np.float32)
+    for k, t_wet in enumerate(t_wets):
+        if looks is not None:
+            e, tk = looks[k].maps(local, SKIN_PART_IDS, cond, t_wet)
+        else:
+            e, tk = thermal_maps(cfg, rng, local, PARTS)
+        sel = who == k
+        eps[sel] = e[sel]
+        temp[sel] = tk[sel]
+    return eps, temp
+
+
+def wet_times(motion: MotionClip | None) -> np.ndarray | None:
+    """Seconds since the centre of mass entered the water, per frame (negative
+    before), or None for a motion that never enters it."""
+    if motion is None or not math.isfinite(motion.events.get("t_com_entry", math.nan)):
+        return None
+    return np.asarray(motion.times_s, np.float64) - float(motion.events["t_com_entry"])
+
+
+def shade_agc(st: WorkerState, albedo: np.ndarray, eps_m: np.ndarray, temp: np.ndarray, cond: ThermalConditions,
+              base_level: float, gain_scale: float) -> torch.Tensor:
+    """The ``agc`` display of a person's ROI (:func:`~thermalsynth_torch.display.scene_relative_levels`):
+    albedo (T, 3, h, w) in [0, 1], material emissivity and temperature (kelvin)
+    maps (T, h, w) -> 8-bit levels (T, h, w); the emissivity blends colour and
+    material as Eq. 2-3 do, the gain is the shader's times ``gain_scale`` and
+    the conditions' :func:`~thermalsynth_torch.display.agc_gain_factor`."""
+    sh = st.shader
+    eps = blend_emissivity(color_emissivity(luminance(torch.from_numpy(albedo))), torch.from_numpy(eps_m),
+                           sh.blend_factor, sh.blend_factor_on)
+    return scene_relative_levels(eps, torch.from_numpy(temp), cond.air_k, sh.gain * gain_scale * agc_gain_factor(cond),
+                                 sh.level, base_level)
+
+
 def composite_person(cfg: Config, st: WorkerState, frames: np.ndarray, layers: PersonLayers,
-                     rng: np.random.Generator, seed: int, timer: _Timer | None = None) -> np.ndarray:
+                     rng: np.random.Generator, seed: int, timer: _Timer | None = None, *,
+                     cond: ThermalConditions | None = None, mannequin: bool = False,
+                     t_wet_s: np.ndarray | None = None, looks: list[Appearance] | None = None,
+                     t_wets: list[np.ndarray | None] | None = None, n_people: int = 1) -> np.ndarray:
     """Shade the person (thermal maps drawn from ``rng``), post-process and
-    screen-composite onto ``frames`` (T, H, W) float32, 8-bit levels; the
-    composite in 8-bit levels, same shape."""
+    composite onto ``frames`` (T, H, W) float32, 8-bit levels; the composite
+    in 8-bit levels, same shape.
+
+    ``people.preset: insulated`` draws the :class:`~thermalsynth_torch.display.Appearance`
+    under ``cond`` (drawn from the priors when None), a mannequin's with
+    ``mannequin``, cooling after ``t_wet_s`` (see :func:`wet_times`);
+    ``shader.display: agc`` shows it relative to the scene, over the frame's
+    median level, and composites it over the background. Layers of several
+    people (:mod:`~thermalsynth_torch.crowd`: ``n_people``, or one of
+    ``looks`` and ``t_wets`` per person) shade each person with its own
+    draws."""
     t, h, w = frames.shape
-    eps, temp = thermal_maps(cfg, rng, layers.part, PARTS)
     r, c = layers.box.slices()
+    if cfg.people.preset == "insulated":
+        if cond is None:
+            cond = ThermalConditions.of_clip(BackgroundClip(frames.astype(np.uint8), "frames"), rng)
+        if looks is None:
+            looks = [Appearance.sample(rng, cfg.people, cond, mannequin)]
+        eps, temp = people_maps(cfg, rng, layers.part[:, r, c], looks, cond, t_wets or [t_wet_s])
+    elif n_people > 1:
+        eps, temp = people_maps(cfg, rng, layers.part[:, r, c], None, None, [None] * n_people)
+    else:
+        eps, temp = thermal_maps(cfg, rng, layers.part, PARTS)
+        eps, temp = eps[:, r, c], temp[:, r, c]
+    albedo = np.ascontiguousarray(layers.albedo[:, :, r, c])
     # Shade the ROI only: outside it the foreground is black by definition.
     p = torch.zeros((t, h, w), dtype=torch.float32)
-    p[:, r, c] = st.shader(torch.from_numpy(np.ascontiguousarray(layers.albedo[:, :, r, c])),
-                           torch.from_numpy(np.ascontiguousarray(eps[:, r, c])),
-                           torch.from_numpy(np.ascontiguousarray(temp[:, r, c])),
-                           gain_scale=contrast_scale(cfg, rng))
+    if cfg.shader.display == "agc":
+        p[:, r, c] = shade_agc(st, albedo, np.ascontiguousarray(eps), np.ascontiguousarray(temp), cond,
+                               float(np.median(frames[0])), contrast_scale(cfg, rng))
+    else:
+        p[:, r, c] = st.shader(torch.from_numpy(albedo), torch.from_numpy(np.ascontiguousarray(eps)),
+                               torch.from_numpy(np.ascontiguousarray(temp)), gain_scale=contrast_scale(cfg, rng))
     mask_t = torch.from_numpy(layers.mask)
     if timer is not None:
         timer.lap("shade")
@@ -348,8 +531,12 @@ class SampleMeta:
     stage of :data:`TIMED_STAGES`; ``person_geometry`` of the posed person
     (None without one); ``body`` the phenotype, ``lod`` the mesh level of
     detail and ``events`` the motion's event times (seconds from the first
-    frame, :data:`FALL_EVENTS` of a fall) when there is a person. The dataset
-    sets ``seed`` (the generator's entropy ``[seed, split_id, index]``) and
+    frame, :data:`FALL_EVENTS` of a fall) when there is a person; ``mannequin``
+    whether the fall is a cold mannequin, ``air_c`` / ``water_c`` the clip's
+    thermal conditions, degrees C (``people.preset: insulated``; NaN
+    otherwise); ``n_bystanders`` the other people drawn with the main one
+    (``people.bystander_ratio``); ``distractors`` the hard negatives per kind
+    (``thermalsynth_torch.distractors``). The dataset sets ``seed`` (the generator's entropy ``[seed, split_id, index]``) and
     ``index``.
     """
 
@@ -368,6 +555,11 @@ class SampleMeta:
     seed: tuple[int, ...] | None = None
     index: int | None = None
     sensor: SensorParams | None = None
+    mannequin: bool = False
+    air_c: float = math.nan
+    water_c: float = math.nan
+    n_bystanders: int = 0
+    distractors: dict[str, int] = dataclasses.field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         """The fields as a dict that ``torch.utils.data.default_collate`` batches.
@@ -382,7 +574,8 @@ class SampleMeta:
         one but a fall's); ``seed`` int64 (3,) all -1 and ``index`` -1 when
         not set by the dataset. ``timings_ms`` holds every stage. ``sensor`` the
         sensor draws (:class:`~thermalsynth_torch.sensor.SensorParams`; the
-        identity when the sensor model is off).
+        identity when the sensor model is off). ``mannequin`` False, ``air_c``
+        and ``water_c`` NaN unless ``people.preset`` is ``insulated``.
         """
         t = self.mask.shape[0]
         geom = self.person_geometry
@@ -402,6 +595,9 @@ class SampleMeta:
             "seed": np.array(self.seed if self.seed is not None else (-1, -1, -1), np.int64),
             "index": -1 if self.index is None else int(self.index),
             "sensor": (self.sensor or SensorParams.identity(t)).as_dict(),
+            "mannequin": bool(self.mannequin), "air_c": float(self.air_c), "water_c": float(self.water_c),
+            "n_bystanders": int(self.n_bystanders),
+            "distractors": {k: int(self.distractors.get(k, 0)) for k in DISTRACTOR_KINDS},
         }
 
 
@@ -438,6 +634,12 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
     frames = bg.frames.astype(np.float32)
     t, h, w = frames.shape
     occlusion = st.scene.occlusion_mask if bg.occlusion is None else (bg.occlusion | st.scene.occlusion_mask)
+    cond, mannequin, articulation = None, False, None
+    if cfg.people.preset == "insulated":
+        cond = ThermalConditions.of_clip(bg, rng)
+        if want_fall and cfg.people.mannequin_ratio > 0 and rng.uniform() < cfg.people.mannequin_ratio:
+            mannequin = True
+            articulation = float(rng.uniform(*cfg.people.mannequin_articulation))
     timer.lap("background")
 
     person, geom, layers, phen = None, None, None, None
@@ -458,7 +660,7 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
             # to blame) before paying for skinning and rendering.
             timer.lap("motion_and_body")
             continue
-        person = pose_person(cfg, st, kind, phen, motion)
+        person = pose_person(cfg, st, kind, phen, motion, articulation)
         geom = person_geometry(person)
         timer.lap("motion_and_body")
         layers = person_layers(cfg, st, person, occlusion, rng)
@@ -474,22 +676,44 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
                 f"no visible fall after {tries} draws (dataset.max_resample): check warp.polygon against "
                 "scene.quay_y_range and the camera"
             )
-    if layers is not None and layers.mask.any():
-        comp_np = composite_person(cfg, st, frames, layers, rng, seed, timer)
-        mask = layers.mask
-    else:
-        comp_np = frames  # nothing of a person in view: the background as it is
-        mask = np.zeros((t, h, w), np.float32)
+    crowd = [] if person is None else [person, *draw_bystanders(cfg, st, rng)]
+    drawn = crowd_layers(cfg, st, crowd, layers, occlusion, rng) if len(crowd) > 1 else layers
+    mask = layers.mask if layers is not None else np.zeros((t, h, w), np.float32)
+    comp_np = frames  # nothing of a person in view: the background as it is
+    if drawn is not None and drawn.mask.any():
+        t_wets = [wet_times(p.motion) for p in crowd]
+        looks = None
+        if cfg.people.preset == "insulated":
+            looks = [Appearance.sample(rng, cfg.people, cond, mannequin and k == 0) for k in range(len(crowd))]
+        comp_np = composite_person(cfg, st, frames, drawn, rng, seed, timer, cond=cond, mannequin=mannequin,
+                                   looks=looks, t_wets=t_wets, n_people=len(crowd))
+        if cfg.people.reflections:
+            comp_np = add_reflections(cfg, st, comp_np, crowd, looks, cond, t_wets, drawn.mask, occlusion,
+                                      np.random.default_rng(int(rng.integers(2**63))))
     sensor = None
     if cfg.sensor.enabled:
         # Drawn last, from a generator of its own, so that switching the sensor
         # model on or off leaves every other draw of the sample as it was.
         sensor = SensorParams.sample(np.random.default_rng(int(rng.integers(2**63))), cfg.sensor, t)
+    distractors = None
+    if cfg.distractors.active:
+        # Hard negatives (gulls, floating objects, boats, glints) from a generator of their own, after the
+        # sensor's draw: switching them on leaves the person, the label and the sensor as they were.
+        distractors = DistractorParams.sample(np.random.default_rng(int(rng.integers(2**63))), cfg.distractors,
+                                              st.scene, t, cfg.motion.frame_interval_s, occlusion=occlusion)
+        depth = None if geom is None else st.scene.camera.project(geom.com_world)[1]
+        comp_np = draw_distractors(comp_np, distractors, st.scene, occlusion=occlusion,
+                                   person_mask=mask if geom is not None else None, person_depth_m=depth)
     clip = warp_clip(comp_np, st, cfg, sensor)
     timer.lap("warp")
     meta = SampleMeta(label=label, kind="empty" if person is None else person.kind, background_id=bg.clip_id,
                       mask=mask, tries=tries, visible_px=visible_px, timings_ms=timer.ms, person_geometry=geom,
-                      sensor=sensor)
+                      sensor=sensor, mannequin=mannequin,
+                      air_c=math.nan if cond is None else cond.air_c,
+                      water_c=math.nan if cond is None else cond.water_c)
+    meta.n_bystanders = max(len(crowd) - 1, 0)
+    if distractors is not None:
+        meta.distractors = distractors.counts()
     if person is not None:
         meta.body = person.phenotype
         meta.lod = person.lod

@@ -17,7 +17,7 @@ from .backgrounds import make_background_source
 from .backgrounds.base import BackgroundClip, BackgroundSource
 from .config import Config
 from .people import BodyModel
-from .postprocess import ForegroundPipeline
+from .postprocess import ForegroundPipeline, composite_mode
 from .render import RenderMesh
 from .scene import HarbourScene
 from .shader import ThermalShader
@@ -59,6 +59,6 @@ class WorkerState:
         scene = HarbourScene.from_config(cfg)
         return cls(scene=scene, source=make_background_source(cfg), body=BodyModel(),
                    shader=ThermalShader.from_config(cfg.shader),
-                   pipeline=ForegroundPipeline.from_config(cfg.postprocess),
+                   pipeline=ForegroundPipeline.from_config(cfg.postprocess, composite_mode(cfg.shader)),
                    homography=water_homography(cfg.warp.polygon, cfg.warp.height, cfg.warp.width),
                    occluders=occluder_meshes(scene), bg_cache=collections.OrderedDict(), pid=os.getpid())

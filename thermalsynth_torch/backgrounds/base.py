@@ -27,6 +27,8 @@ class BackgroundClip:
         occlusion: optional bool ``(H, W)``: pixels where something near the
             camera (pole, wires, railing) hides whatever stands behind it; a
             source that draws its own occluders (the procedural one) knows them.
+        water_temperature_c: harbour water temperature in degrees Celsius,
+            when known (the procedural conditions), else ``None``.
     """
 
     frames: np.ndarray
@@ -34,6 +36,7 @@ class BackgroundClip:
     air_temperature_c: float | None = None
     timestamp: _dt.datetime | None = None
     occlusion: np.ndarray | None = None
+    water_temperature_c: float | None = None
 
     def __post_init__(self) -> None:
         f = self.frames

@@ -12,7 +12,9 @@ With ``stills=True`` every image is a clip of its own: the frame repeated
 """
 from __future__ import annotations
 
+import datetime as _dt
 import os
+import re
 import warnings
 from pathlib import Path
 
@@ -156,8 +158,9 @@ class ImageFolderSource:
     def clip(self, index: int, n_frames: int | None = None) -> BackgroundClip:
         """Window ``index``: ``n_frames`` (default and at most ``self.n_frames``)
         consecutive frames, ``uint8 (n_frames, H, W)``, in file order.
-        ``clip_id`` is ``"<sequence>/<first file stem>"``; no temperature or
-        timestamp is known for plain folders."""
+        ``clip_id`` is ``"<sequence>/<first file stem>"``; no temperature is
+        known for plain folders, and a timestamp only where the file name
+        follows the LTD naming (:func:`ltd_name_timestamp`)."""
         n = self.n_frames if n_frames is None else int(n_frames)
         if not 1 <= n <= self.n_frames:
             raise ValueError(
@@ -172,4 +175,21 @@ class ImageFolderSource:
         return BackgroundClip(
             frames=frames,
             clip_id=f"{self.sequence_names[s]}/{self._stems[s][start]}",
+            timestamp=ltd_name_timestamp(self._stems[s][start]),
         )
+
+
+_LTD_NAME = re.compile(r"^(\d{4})(\d{2})(\d{2})_clip_\d+_(\d{2})(\d{2})")
+
+
+def ltd_name_timestamp(stem: str) -> _dt.datetime | None:
+    """The recording date and time an LTD file name carries
+    (``YYYYMMDD_clip_<n>_<HHMM>...``, e.g. ``20210213_clip_25_1123_img_5``:
+    2021-02-13 11:23), or None for any other name or an impossible date."""
+    m = _LTD_NAME.match(stem)
+    if m is None:
+        return None
+    try:
+        return _dt.datetime(*(int(g) for g in m.groups()))
+    except ValueError:
+        return None

@@ -12,6 +12,8 @@ is a pure function of the slot: the seeding and sharding rules are unchanged.
 """
 from __future__ import annotations
 
+import dataclasses
+
 from collections.abc import Sequence
 
 import numpy as np
@@ -57,5 +59,4 @@ class MixedSource:
     def clip(self, index: int, n_frames: int) -> BackgroundClip:
         k, j = self.locate(index)
         c = self.sources[k].clip(j, n_frames)
-        return BackgroundClip(frames=c.frames, clip_id=f"{self.names[k]}:{c.clip_id}",
-                              air_temperature_c=c.air_temperature_c, timestamp=c.timestamp, occlusion=c.occlusion)
+        return dataclasses.replace(c, clip_id=f"{self.names[k]}:{c.clip_id}")

@@ -161,6 +161,7 @@ class ProceduralHarbourSource:
             frames=frames,
             clip_id=f"procedural/{self.seed}/{index}",
             air_temperature_c=round(cond.air_temperature_c, 1),
+            water_temperature_c=round(cond.water_temperature_c, 1),
             timestamp=cond.timestamp,
             occlusion=occlusion,
         )
