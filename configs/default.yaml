@@ -20,8 +20,9 @@ shader:
   material_emissivity: null
   blend_factor: 0.31
   blend_factor_on: color
-  gain: 0.3                 # calibrated against real LTD pedestrians (docs/calibration.md); the paper's G is 0.05
-  level: 20.0
+  gain: 3.37                # agc: calibrated against real LTD pedestrians (docs/calibration.md); the paper's G is 0.05
+  level: 0.0
+  display: agc              # the camera's automatic gain: contrast over the scene's air temperature (display.py)
 postprocess:
   blur_kernel: 3
   blur_sigma: 0.8493218
@@ -38,6 +39,7 @@ background:
   n_clips: 256
   frame_interval_s: 0.04    # consecutive 25 FPS frames, as the real test sets (the paper's medians: 1 s)
   seed: 0
+  look: measured            # procedural water covering the measured real range (docs/backgrounds.md)
   mix: []
 warp:
   polygon: [[0.0, 106.0], [55.2, 106.0], [127.5, 287.0], [0.0, 287.0]]
@@ -73,13 +75,25 @@ scene:
   occluder_polygons: [[[172.0, 0.0], [189.0, 0.0], [198.0, 288.0], [178.0, 288.0]], [[0.0, 274.0], [140.0, 268.0],
       [140.0, 281.0], [0.0, 287.0]]]
 people:
-  preset: part_based
+  preset: insulated         # surface temperatures from the air, clothing insulation, wet cooling (display.py)
   skin_temperature_k: 306.0
   clothing_temperature_k: [298.0, 303.0]
   clothing_emissivity: [0.75, 0.95]
   skin_emissivity: 0.95
   lod: auto
   contrast_range: [0.5, 2.0]   # per-clip gain multiplier: people from faint to saturated
+  clothing_clo_cold: [1.5, 3.0]
+  clothing_clo_warm: [0.3, 1.0]
+  mannequin_ratio: 0.15     # cold mannequins among the falls (the paper's Dummy set)
+  mannequin_offset_k: [-3.0, 3.0]
+  mannequin_emissivity: [0.85, 0.95]
+  mannequin_articulation: [0.0, 0.4]
+  wet_time_constant_s: [1.0, 4.0]
+  wet_residual: [0.2, 0.5]
+  bystander_ratio: 0.2      # other people on the quay (hard negatives; falls among them stay falls)
+  max_bystanders: 3
+  reflections: true
+  water_reflectance: [0.05, 0.25]
 motion:
   frame_interval_s: 0.04
   fall_ratio: 0.5
@@ -96,6 +110,8 @@ motion:
   jump_entry_pitch_range_deg: [-15.0, 20.0]
   dive_entry_pitch_range_deg: [100.0, 170.0]
   float_depth_range: [0.25, 0.35]
+  after_entry_weight: 0.4   # falls seen seconds after entry, as real annotations label them
+  after_entry_s: [1.4, 5.7]
 dataset:
   min_visible_px: 12
   max_resample: 20
@@ -133,12 +149,12 @@ demo:
   n_samples: 8
   out: demo_out
 distractors:                # hard negatives in the water crop (thermalsynth_torch/distractors.py); off in the paper presets
-  gull_probability: 0.0
-  floating_probability: 0.0
-  boat_probability: 0.0
-  glint_probability: 0.0
+  gull_probability: 0.15
+  floating_probability: 0.15
+  boat_probability: 0.1
+  glint_probability: 0.2
   max_per_clip: 2
-  gull_span_m: [0.3, 0.5]
+  gull_span_m: [0.9, 1.5]
   gull_speed_m_s: [5.0, 15.0]
   gull_altitude_m: [0.5, 6.0]
   gull_land_ratio: 0.25
@@ -157,3 +173,12 @@ distractors:                # hard negatives in the water crop (thermalsynth_tor
   glint_cluster_radius_m: [0.5, 4.0]
   glint_on_probability: 0.5
   glint_contrast: [40.0, 150.0]
+ripples:                    # the water's answer to a fall: splash and rings (thermalsynth_torch/ripples.py); off in the paper presets
+  enabled: true
+  wavelength_m: [0.2, 0.8]
+  ring_amplitude_levels: [3.0, 15.0]
+  splash_amplitude_levels: [15.0, 40.0]
+  splash_diameter_m: [1.0, 3.0]
+  splash_duration_s: [0.3, 1.0]
+  bob_period_s: [1.0, 2.5]
+  bob_amplitude_levels: [0.5, 3.0]

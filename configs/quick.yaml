@@ -45,14 +45,30 @@ train:
 dataset:
   epoch_size: 10000
 # The embedded default made to stand in for real footage (issues 13/14): the
-# same scene as configs/default.yaml.
+# same stand-in as configs/default.yaml (its comments say what each key does).
 shader:
-  gain: 0.3
+  gain: 3.37
+  level: 0.0
+  display: agc
 background:
   frame_interval_s: 0.04
+  look: measured
 people:
+  preset: insulated
   contrast_range: [0.5, 2.0]
+  mannequin_ratio: 0.15
+  bystander_ratio: 0.2
+  reflections: true
+motion:
+  after_entry_weight: 0.4
 sensor:
+  enabled: true
+distractors:
+  gull_probability: 0.15
+  floating_probability: 0.15
+  boat_probability: 0.1
+  glint_probability: 0.2
+ripples:
   enabled: true
 eval:
   real_backgrounds: ../shared/data/ltd

@@ -8,10 +8,23 @@ from conftest import REPO
 # What configs/default.yaml changes on top of the built-in (paper) defaults: the
 # real-footage stand-in of the README ("The default against the paper").
 DEFAULT_YAML_CHANGES = {
-    ("shader", "gain"): 0.3,
+    ("shader", "gain"): 3.37,
+    ("shader", "level"): 0.0,
+    ("shader", "display"): "agc",
     ("background", "frame_interval_s"): 0.04,
+    ("background", "look"): "measured",
+    ("people", "preset"): "insulated",
     ("people", "contrast_range"): (0.5, 2.0),
+    ("people", "mannequin_ratio"): 0.15,
+    ("people", "bystander_ratio"): 0.2,
+    ("people", "reflections"): True,
+    ("motion", "after_entry_weight"): 0.4,
     ("sensor", "enabled"): True,
+    ("distractors", "gull_probability"): 0.15,
+    ("distractors", "floating_probability"): 0.15,
+    ("distractors", "boat_probability"): 0.1,
+    ("distractors", "glint_probability"): 0.2,
+    ("ripples", "enabled"): True,
 }
 
 

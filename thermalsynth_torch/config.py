@@ -363,6 +363,25 @@ class DemoConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class RipplesConfig:
+    """The water's answer to a fall (``thermalsynth_torch.ripples``): a splash
+    at the entry point, rings spreading from it, weak rings of the bobbing
+    body; additive 8-bit levels on the water pixels. Off it draws nothing."""
+
+    enabled: bool = _f(False, doc="add the splash and ripples to fall clips whose body has entered the water")
+    wavelength_m: tuple = _f((0.2, 0.8), range=True, gt=0.02, le=20.0, doc="ring wavelength, metres")
+    ring_amplitude_levels: tuple = _f((3.0, 15.0), range=True, ge=0.0, le=50.0,
+                                      doc="ring level amplitude at the start, 8-bit levels")
+    splash_amplitude_levels: tuple = _f((15.0, 40.0), range=True, ge=0.0, le=50.0,
+                                        doc="splash level amplitude, 8-bit levels")
+    splash_diameter_m: tuple = _f((1.0, 3.0), range=True, gt=0.05, le=20.0, doc="splash diameter, metres")
+    splash_duration_s: tuple = _f((0.3, 1.0), range=True, gt=0.01, le=10.0, doc="splash fade time, seconds")
+    bob_period_s: tuple = _f((1.0, 2.5), range=True, gt=0.2, le=20.0, doc="period of the bobbing rings, seconds")
+    bob_amplitude_levels: tuple = _f((0.5, 3.0), range=True, ge=0.0, le=50.0,
+                                     doc="bobbing ring level amplitude, 8-bit levels")
+
+
+@dataclasses.dataclass(frozen=True)
 class DistractorConfig:
     """Hard negatives in the water crop (``thermalsynth_torch.distractors``): gulls,
     floating objects, boats, sun glints. ``<kind>_probability`` is the share of
@@ -376,7 +395,8 @@ class DistractorConfig:
     boat_probability: float = _f(0.0, ge=0.0, le=1.0, doc="share of clips with small boats")
     glint_probability: float = _f(0.0, ge=0.0, le=1.0, doc="share of clips with clusters of sun glints")
     max_per_clip: int = _f(2, ge=1, le=16, doc="most objects of one kind in a clip (1 to this, uniform)")
-    gull_span_m: tuple = _f((0.3, 0.5), range=True, gt=0.0, le=3.0, doc="gull wing span, metres")
+    gull_span_m: tuple = _f((0.9, 1.5), range=True, gt=0.0, le=3.0,
+                            doc="gull wing span, metres (herring gull 1.2-1.5, black-headed gull 0.9-1.1)")
     gull_speed_m_s: tuple = _f((5.0, 15.0), range=True, ge=0.5, le=40.0,
                                doc="flying gull speed, m/s (landing: the lower half)")
     gull_altitude_m: tuple = _f((0.5, 6.0), range=True, ge=0.0, le=50.0,
@@ -434,6 +454,7 @@ class Config:
     eval: EvalConfig = _f(factory=EvalConfig)
     demo: DemoConfig = _f(factory=DemoConfig)
     distractors: DistractorConfig = _f(factory=DistractorConfig)
+    ripples: RipplesConfig = _f(factory=RipplesConfig)
 
     def to_dict(self) -> dict:
         """Plain nested dict (lists for tuples), suitable for YAML/JSON."""

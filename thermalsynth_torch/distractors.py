@@ -200,7 +200,7 @@ class Gull:
 
     CONTRAST = (30.0, 120.0)
     """Body over the local background, 8-bit levels (a 38-41 C body against 0-20 C water)."""
-    SPAN_M = (0.3, 0.5)
+    SPAN_M = (0.9, 1.5)
     SPEED_M_S = (5.0, 15.0)
     ALTITUDE_M = (0.5, 6.0)
 

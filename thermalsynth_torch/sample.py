@@ -47,6 +47,7 @@ from .motion import (
 from .motion.pose import blend
 from .people import PARTS, Phenotype, choose_lod, sample_phenotype
 from .render import RenderMesh, get_worker_renderer
+from .ripples import RippleParams, add_ripples, ripple_patch
 from .roi import JPEG_ALIGN, Box, align_box
 from .scene import HarbourScene
 from .sensor import SensorParams, apply_sensor, log_uniform, shaken_homographies
@@ -401,6 +402,25 @@ def add_reflections(cfg: Config, st: WorkerState, comp: np.ndarray, crowd: list[
     return out
 
 
+def add_entry_ripples(cfg: Config, st: WorkerState, frames: np.ndarray, motion: MotionClip, t_wet_s: np.ndarray,
+                      rng: np.random.Generator) -> np.ndarray:
+    """Background ``frames`` (T, H, W) float32 8-bit levels with the splash
+    and rings of the fall's entry (:mod:`~thermalsynth_torch.ripples`, ranges
+    from ``cfg.ripples``, drawn from ``rng``) added on the water pixels
+    (the person is composited over them). The rings centre on the centre of mass of the frame nearest
+    the entry (a floating body drifts at most ~1.5 m in the after-entry
+    seconds)."""
+    rc = cfg.ripples
+    prm = RippleParams.sample(rng, wavelength_m=rc.wavelength_m, ring_amplitude_levels=rc.ring_amplitude_levels,
+                              splash_amplitude_levels=rc.splash_amplitude_levels,
+                              splash_diameter_m=rc.splash_diameter_m, splash_duration_s=rc.splash_duration_s,
+                              bob_period_s=rc.bob_period_s, bob_amplitude_levels=rc.bob_amplitude_levels)
+    entry = com_world(motion)[int(np.argmin(np.abs(t_wet_s))), :2]
+    out = frames.copy()
+    add_ripples(out, ripple_patch(st.scene, entry, t_wet_s, prm))
+    return out
+
+
 def visible_water_px(layers: PersonLayers, st: WorkerState, cfg: Config) -> int:
     """Most person pixels inside the warped water region in any one frame."""
     return int((_warp_frames(layers.mask, st, cfg) > 0.5).sum(axis=(1, 2)).max())
@@ -536,8 +556,8 @@ class SampleMeta:
     thermal conditions, degrees C (``people.preset: insulated``; NaN
     otherwise); ``n_bystanders`` the other people drawn with the main one
     (``people.bystander_ratio``); ``distractors`` the hard negatives per kind
-    (``thermalsynth_torch.distractors``). The dataset sets ``seed`` (the generator's entropy ``[seed, split_id, index]``) and
-    ``index``.
+    (``thermalsynth_torch.distractors``). The dataset sets ``seed`` (the
+    generator's entropy ``[seed, split_id, index]``) and ``index``.
     """
 
     label: int
@@ -679,9 +699,13 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
     crowd = [] if person is None else [person, *draw_bystanders(cfg, st, rng)]
     drawn = crowd_layers(cfg, st, crowd, layers, occlusion, rng) if len(crowd) > 1 else layers
     mask = layers.mask if layers is not None else np.zeros((t, h, w), np.float32)
+    t_wets = [wet_times(p.motion) for p in crowd]
+    if cfg.ripples.enabled and label == 1 and t_wets[0] is not None:
+        # the water's answer lies under the person: it goes into the background
+        frames = add_entry_ripples(cfg, st, frames, person.motion, t_wets[0],
+                                   np.random.default_rng(int(rng.integers(2**63))))
     comp_np = frames  # nothing of a person in view: the background as it is
     if drawn is not None and drawn.mask.any():
-        t_wets = [wet_times(p.motion) for p in crowd]
         looks = None
         if cfg.people.preset == "insulated":
             looks = [Appearance.sample(rng, cfg.people, cond, mannequin and k == 0) for k in range(len(crowd))]

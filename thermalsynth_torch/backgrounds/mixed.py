@@ -13,7 +13,6 @@ is a pure function of the slot: the seeding and sharding rules are unchanged.
 from __future__ import annotations
 
 import dataclasses
-
 from collections.abc import Sequence
 
 import numpy as np
