@@ -159,6 +159,22 @@ def test_fit_recovers_a_known_display_mapping(calibration_state):
     assert fit.loss == pytest.approx(fit.fine.loss.min()) and fit.fine.loss.min() <= fit.coarse.loss.min()
 
 
+def test_fit_recovers_a_known_agc_mapping(procedural_stills):
+    """The same with the camera's automatic-gain display (shader.display: agc,
+    people.preset: insulated): G* = 3.0, L* = 10 recovered from G = 1.0."""
+    d, names = procedural_stills
+    cfg = C.calibration_config(load_config(None, ["people.preset=insulated", "shader.display=agc",
+                                                  "shader.gain=1.0", "shader.level=0"]), d)
+    st = WorkerState.from_config(cfg)
+    truth = C.render_people(cfg, st, names, 24, seed=1)
+    real = C.synthetic_contrasts(cfg, st, truth, 3.0, 10.0)
+    people = C.render_people(cfg, st, names, 24, seed=0)
+    before = C.wasserstein_1d(C.synthetic_contrasts(cfg, st, people, cfg.shader.gain, cfg.shader.level), real)
+    fit = C.fit_display(cfg, st, people, real, np.geomspace(*C.AGC_GAIN_RANGE, 13), (0.0, 10.0, 30.0), refine=5)
+    assert fit.gain == pytest.approx(3.0, rel=0.2)
+    assert fit.loss < 0.2 * before
+
+
 # ------------------------------------------------------------------ the command
 
 

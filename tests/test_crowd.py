@@ -1,5 +1,4 @@
 """Several people in a clip (people.bystander_ratio) and their reflections on the water (people.reflections)."""
-import cv2
 import numpy as np
 import pytest
 
@@ -10,7 +9,12 @@ from thermalsynth_torch.render import RenderMesh
 from thermalsynth_torch.sample import render_sample
 from thermalsynth_torch.worker import WorkerState
 
-BASE = ["people.preset=insulated", "shader.display=agc", "shader.gain=1.5", "shader.level=0", "sensor.enabled=false"]
+from conftest import water_pixels
+
+# Stages drawn after the one switched (sensor, distractors) would see other random numbers: off.
+BASE = ["people.preset=insulated", "shader.display=agc", "shader.gain=1.5", "shader.level=0", "sensor.enabled=false",
+        "people.bystander_ratio=0", "people.reflections=false", "distractors.gull_probability=0",
+        "distractors.floating_probability=0", "distractors.boat_probability=0", "distractors.glint_probability=0"]
 
 
 def test_person_index_roundtrip():
@@ -60,31 +64,13 @@ def test_bystanders_keep_the_label_and_kind():
     assert seen >= 2
 
 
-def _water_pixels(st: WorkerState) -> np.ndarray:
-    """Pixels whose ray meets the water plane beyond the wall foot, dilated by the smear (3 px)."""
-    cam = st.scene.camera
-    h, w = st.scene.frame_size
-    ys, xs = np.mgrid[0:h, 0:w]
-    # sample the water plane densely and splat its projection
-    X, Y = np.meshgrid(np.linspace(-60.0, -0.5, 600), np.linspace(-20.0, 120.0, 1400))
-    pts = np.stack([X.ravel(), Y.ravel(), np.full(X.size, -2.5)], 1)
-    uv, z = cam.project(pts)
-    ok = (z > 0) & np.isfinite(uv).all(1)
-    uv = np.round(uv[ok]).astype(int)
-    inside = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
-    m = np.zeros((h, w), np.uint8)
-    m[uv[inside, 1], uv[inside, 0]] = 1
-    m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, np.ones((5, 5), np.uint8))
-    return cv2.dilate(m, np.ones((7, 7), np.uint8)) > 0
-
-
 def test_reflections_lie_on_the_water():
     on = load_config("default", BASE + ["people.reflections=true", "motion.fall_ratio=0.0", "motion.empty_ratio=0.0",
                                         "motion.no_fall_kinds=[sit_edge]"])
     off = load_config("default", BASE + ["motion.fall_ratio=0.0", "motion.empty_ratio=0.0",
                                          "motion.no_fall_kinds=[sit_edge]"])
     st_on, st_off = WorkerState.from_config(on), WorkerState.from_config(off)
-    water = _water_pixels(st_on)
+    water = water_pixels(st_on)
     changed = 0
     for seed in range(6):
         *_, meta, full_on = render_sample(on, st_on, np.random.default_rng(seed), seed, keep_full=True)

@@ -402,12 +402,12 @@ def add_reflections(cfg: Config, st: WorkerState, comp: np.ndarray, crowd: list[
     return out
 
 
-def add_entry_ripples(cfg: Config, st: WorkerState, frames: np.ndarray, motion: MotionClip, t_wet_s: np.ndarray,
-                      rng: np.random.Generator) -> np.ndarray:
-    """Background ``frames`` (T, H, W) float32 8-bit levels with the splash
+def add_entry_ripples(cfg: Config, st: WorkerState, comp: np.ndarray, motion: MotionClip, t_wet_s: np.ndarray,
+                      people_mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The composite ``comp`` (T, H, W) float32 8-bit levels with the splash
     and rings of the fall's entry (:mod:`~thermalsynth_torch.ripples`, ranges
-    from ``cfg.ripples``, drawn from ``rng``) added on the water pixels
-    (the person is composited over them). The rings centre on the centre of mass of the frame nearest
+    from ``cfg.ripples``, drawn from ``rng``) added on the water pixels, not
+    over the people (``people_mask``, which the water lies under). The rings centre on the centre of mass of the frame nearest
     the entry (a floating body drifts at most ~1.5 m in the after-entry
     seconds)."""
     rc = cfg.ripples
@@ -416,8 +416,8 @@ def add_entry_ripples(cfg: Config, st: WorkerState, frames: np.ndarray, motion: 
                               splash_diameter_m=rc.splash_diameter_m, splash_duration_s=rc.splash_duration_s,
                               bob_period_s=rc.bob_period_s, bob_amplitude_levels=rc.bob_amplitude_levels)
     entry = com_world(motion)[int(np.argmin(np.abs(t_wet_s))), :2]
-    out = frames.copy()
-    add_ripples(out, ripple_patch(st.scene, entry, t_wet_s, prm))
+    out = comp.copy()
+    add_ripples(out, ripple_patch(st.scene, entry, t_wet_s, prm), occluder=people_mask)
     return out
 
 
@@ -700,10 +700,6 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
     drawn = crowd_layers(cfg, st, crowd, layers, occlusion, rng) if len(crowd) > 1 else layers
     mask = layers.mask if layers is not None else np.zeros((t, h, w), np.float32)
     t_wets = [wet_times(p.motion) for p in crowd]
-    if cfg.ripples.enabled and label == 1 and t_wets[0] is not None:
-        # the water's answer lies under the person: it goes into the background
-        frames = add_entry_ripples(cfg, st, frames, person.motion, t_wets[0],
-                                   np.random.default_rng(int(rng.integers(2**63))))
     comp_np = frames  # nothing of a person in view: the background as it is
     if drawn is not None and drawn.mask.any():
         looks = None
@@ -714,6 +710,10 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
         if cfg.people.reflections:
             comp_np = add_reflections(cfg, st, comp_np, crowd, looks, cond, t_wets, drawn.mask, occlusion,
                                       np.random.default_rng(int(rng.integers(2**63))))
+        if cfg.ripples.enabled and label == 1 and t_wets[0] is not None:
+            # Drawn after the person, like the reflections: switching ripples on leaves the person as it was.
+            comp_np = add_entry_ripples(cfg, st, comp_np, person.motion, t_wets[0], drawn.mask,
+                                        np.random.default_rng(int(rng.integers(2**63))))
     sensor = None
     if cfg.sensor.enabled:
         # Drawn last, from a generator of its own, so that switching the sensor
