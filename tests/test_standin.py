@@ -43,7 +43,7 @@ def test_ripples_only_on_the_water_of_falls():
 def test_distractors_keep_label_person_and_sensor():
     on = ["distractors.gull_probability=1.0", "distractors.boat_probability=1.0"]
     drawn = 0
-    for _, (_, la, ma, fa), (_, lb, mb, fb) in _pair(on, [], range(4)):
+    for _, (_, la, ma, _fa), (_, lb, mb, _fb) in _pair(on, [], range(4)):
         assert (la, ma.kind, ma.visible_px) == (lb, mb.kind, mb.visible_px)
         np.testing.assert_array_equal(ma.mask, mb.mask)
         drawn += sum(ma.distractors.values())

@@ -407,9 +407,9 @@ def add_entry_ripples(cfg: Config, st: WorkerState, comp: np.ndarray, motion: Mo
     """The composite ``comp`` (T, H, W) float32 8-bit levels with the splash
     and rings of the fall's entry (:mod:`~thermalsynth_torch.ripples`, ranges
     from ``cfg.ripples``, drawn from ``rng``) added on the water pixels, not
-    over the people (``people_mask``, which the water lies under). The rings centre on the centre of mass of the frame nearest
-    the entry (a floating body drifts at most ~1.5 m in the after-entry
-    seconds)."""
+    over the people (``people_mask``, which the water lies under). The
+    rings centre on the centre of mass of the frame nearest the entry (a
+    floating body drifts at most ~1.5 m in the after-entry seconds)."""
     rc = cfg.ripples
     prm = RippleParams.sample(rng, wavelength_m=rc.wavelength_m, ring_amplitude_levels=rc.ring_amplitude_levels,
                               splash_amplitude_levels=rc.splash_amplitude_levels,
