@@ -20,7 +20,7 @@ shader:
   material_emissivity: null
   blend_factor: 0.31
   blend_factor_on: color
-  gain: 3.37                # agc: calibrated against real LTD pedestrians (docs/calibration.md); the paper's G is 0.05
+  gain: 3.16                # agc: calibrated against real LTD pedestrians (docs/calibration.md); the paper's G is 0.05
   level: 0.0
   display: agc              # the camera's automatic gain: contrast over the scene's air temperature (display.py)
 postprocess:
@@ -114,7 +114,7 @@ motion:
   after_entry_s: [1.4, 5.7]
 dataset:
   min_visible_px: 12
-  max_resample: 20
+  max_resample: 100         # after-entry falls are often too small or submerged to see: more redraws (about 2.4 per fall)
   background_cache: 256
   epoch_size: 138000
 train:

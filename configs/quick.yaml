@@ -44,10 +44,11 @@ train:
   log_every: 10
 dataset:
   epoch_size: 10000
+  max_resample: 100
 # The embedded default made to stand in for real footage (issues 13/14): the
 # same stand-in as configs/default.yaml (its comments say what each key does).
 shader:
-  gain: 3.37
+  gain: 3.16
   level: 0.0
   display: agc
 background:

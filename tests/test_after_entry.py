@@ -87,7 +87,7 @@ def test_drift_bob_and_depth_within_their_ranges():
         assert p.after_entry_bob_m[0] <= info["bob_m"] <= p.after_entry_bob_m[1]
         assert p.after_entry_bob_hz[0] <= info["bob_hz"] <= p.after_entry_bob_hz[1]
         depth_range = p.after_entry_limp_depth_range if info["after_entry_variant"] == "limp" \
-            else p.after_entry_depth_range
+            else p.float_depth_range
         assert depth_range[0] * h <= info["float_depth_m"] <= depth_range[1] * h
         t0 = fall.events["t_com_entry"] + 8.0
 

@@ -172,6 +172,7 @@ def test_fit_recovers_a_known_agc_mapping(procedural_stills):
     before = C.wasserstein_1d(C.synthetic_contrasts(cfg, st, people, cfg.shader.gain, cfg.shader.level), real)
     fit = C.fit_display(cfg, st, people, real, np.geomspace(*C.AGC_GAIN_RANGE, 13), (0.0, 10.0, 30.0), refine=5)
     assert fit.gain == pytest.approx(3.0, rel=0.2)
+    assert fit.level == pytest.approx(10.0, abs=5.0)
     assert fit.loss < 0.2 * before
 
 

@@ -8,7 +8,7 @@ from conftest import REPO
 # What configs/default.yaml changes on top of the built-in (paper) defaults: the
 # real-footage stand-in of the README ("The default against the paper").
 DEFAULT_YAML_CHANGES = {
-    ("shader", "gain"): 3.37,
+    ("shader", "gain"): 3.16,
     ("shader", "level"): 0.0,
     ("shader", "display"): "agc",
     ("background", "frame_interval_s"): 0.04,
@@ -25,6 +25,7 @@ DEFAULT_YAML_CHANGES = {
     ("distractors", "boat_probability"): 0.1,
     ("distractors", "glint_probability"): 0.2,
     ("ripples", "enabled"): True,
+    ("dataset", "max_resample"): 100,
 }
 
 

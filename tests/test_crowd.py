@@ -40,7 +40,7 @@ def test_reflection_occluders_drop_the_water_plane():
 
 def test_reflections_need_agc():
     with pytest.raises(ConfigError, match="people.reflections"):
-        load_config("default", ["people.reflections=true", "shader.display=paper"])
+        load_config("default", ["people.reflections=true", "shader.display=paper", "people.mannequin_ratio=0"])
 
 
 def test_bystanders_keep_the_label_and_kind():

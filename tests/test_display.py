@@ -159,7 +159,11 @@ def test_config_needs_insulated():
     with pytest.raises(ConfigError, match="people.mannequin_ratio"):
         load_config("default", ["people.mannequin_ratio=0.5", "people.preset=part_based"])
     with pytest.raises(ConfigError, match="shader.display"):
-        load_config("default", ["shader.display=agc", "people.preset=paper"])
+        load_config("default", ["shader.display=agc", "people.preset=paper", "people.mannequin_ratio=0"])
+    with pytest.raises(ConfigError, match="people.mannequin_ratio.*shader.display: agc"):
+        load_config("default", ["shader.display=paper", "people.reflections=false"])
+    with pytest.raises(ConfigError, match="people.bystander_ratio"):
+        load_config("default", ["motion.no_fall_kinds=[]"])
 
 
 @pytest.mark.parametrize("ratio", [0.0, 1.0])

@@ -40,7 +40,7 @@ def test_ripples_only_on_the_water_of_falls():
         np.testing.assert_array_equal(ca, cb)
 
 
-def test_distractors_keep_label_person_and_sensor():
+def test_distractors_keep_label_and_person():
     on = ["distractors.gull_probability=1.0", "distractors.boat_probability=1.0"]
     drawn = 0
     for _, (_, la, ma, _fa), (_, lb, mb, _fb) in _pair(on, [], range(4)):

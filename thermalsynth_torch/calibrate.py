@@ -142,6 +142,7 @@ class SyntheticPerson:
     background: np.ndarray
     layers: PersonLayers
     seed: int
+    base_level: float = 0.0  # median of the whole frame, 8-bit levels: the agc display's base, as in the generator
 
 
 def _window(box: Box, frame_size: tuple[int, int]) -> Box:
@@ -234,7 +235,7 @@ def render_people(cfg: Config, st: WorkerState, frame_names: Sequence[str], n: i
         if layers is None or not _measurable(layers.mask[0]):
             continue
         win, bg, crop = crop_person(layers, frame)
-        people.append(SyntheticPerson(stem, kind, win, bg, crop, int(rng.integers(2**31))))
+        people.append(SyntheticPerson(stem, kind, win, bg, crop, int(rng.integers(2**31)), float(np.median(frame))))
     if len(people) < n:
         raise ValueError(f"only {len(people)} of {n} measurable people after {n * max_draws_per_person} draws")
     return people
@@ -260,7 +261,7 @@ def synthetic_contrasts(cfg: Config, st: WorkerState, people: Sequence[Synthetic
                 # the frame's own date (LTD file names carry it), the rest from the priors
                 clip = BackgroundClip(p.background.astype(np.uint8), p.frame, timestamp=ltd_name_timestamp(p.frame))
                 cond = ThermalConditions.of_clip(clip, rng)
-            comp = composite_person(cfg, st_g, p.background, p.layers, rng, p.seed, cond=cond)
+            comp = composite_person(cfg, st_g, p.background, p.layers, rng, p.seed, cond=cond, base_level=p.base_level)
             out[k] = person_contrast(comp[0], p.layers.mask[0])
     finally:
         torch.set_num_threads(n_threads)

@@ -369,7 +369,7 @@ class RipplesConfig:
     body; additive 8-bit levels on the water pixels. Off it draws nothing."""
 
     enabled: bool = _f(False, doc="add the splash and ripples to fall clips whose body has entered the water")
-    wavelength_m: tuple = _f((0.2, 0.8), range=True, gt=0.02, le=20.0, doc="ring wavelength, metres")
+    wavelength_m: tuple = _f((0.2, 0.8), range=True, gt=0.02, le=20.0, doc="ring wavelength, metres (log-uniform)")
     ring_amplitude_levels: tuple = _f((3.0, 15.0), range=True, ge=0.0, le=50.0,
                                       doc="ring level amplitude at the start, 8-bit levels")
     splash_amplitude_levels: tuple = _f((15.0, 40.0), range=True, ge=0.0, le=50.0,
@@ -675,6 +675,12 @@ def _validate_semantics(cfg: Config) -> None:
     if cfg.people.mannequin_ratio > 0 and cfg.people.preset != "insulated":
         raise ConfigError(f"people.mannequin_ratio: {cfg.people.mannequin_ratio} needs people.preset: insulated "
                           f"(a mannequin is at the air temperature of the scene), got {cfg.people.preset!r}")
+    if cfg.people.mannequin_ratio > 0 and cfg.shader.display != "agc":
+        raise ConfigError(f"people.mannequin_ratio: {cfg.people.mannequin_ratio} needs shader.display: agc (the "
+                          f"paper's screen composite shows every body warmer than the scene), got "
+                          f"{cfg.shader.display!r}")
+    if cfg.people.bystander_ratio > 0 and not cfg.motion.no_fall_kinds:
+        raise ConfigError("people.bystander_ratio: bystanders take motion.no_fall_kinds, which is empty")
     if cfg.shader.display == "agc" and cfg.people.preset != "insulated":
         raise ConfigError(f"shader.display: 'agc' shows temperatures relative to the scene's air, which needs "
                           f"people.preset: insulated, got {cfg.people.preset!r}")

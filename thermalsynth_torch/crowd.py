@@ -21,7 +21,7 @@ import numpy as np
 from .camera import projected_box
 from .people import PARTS
 from .render import RenderMesh, get_worker_renderer
-from .roi import JPEG_ALIGN, Box, align_box
+from .roi import JPEG_ALIGN, Box, align_box, union_of
 
 N_PARTS = len(PARTS)
 
@@ -31,14 +31,6 @@ def person_index(part: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     person) and the part id within that person's body (-1 off)."""
     on = part >= 0
     return np.where(on, part // N_PARTS, -1), np.where(on, part % N_PARTS, -1)
-
-
-def union_of(boxes: Sequence[Box | None]) -> Box | None:
-    """The smallest box holding every box given (None among them ignored)."""
-    b = [x for x in boxes if x is not None]
-    if not b:
-        return None
-    return Box(min(x.y0 for x in b), max(x.y1 for x in b), min(x.x0 for x in b), max(x.x1 for x in b))
 
 
 def people_box(camera, frame_size: tuple[int, int], vertex_lists: Sequence[Sequence[np.ndarray]],
@@ -117,4 +109,4 @@ def wave_smear(delta: np.ndarray, rng: np.random.Generator, frame_interval_s: fl
 
 
 __all__ = ["N_PARTS", "mirror_on_water", "people_box", "person_index", "person_meshes", "reflection_occluders",
-           "render_people", "union_of", "wave_smear"]
+           "render_people", "wave_smear"]

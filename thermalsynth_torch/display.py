@@ -63,8 +63,9 @@ with a damped swing), plus :data:`WATER_STD_C`, clipped to
 WATER_STD_C = 2.0
 WATER_RANGE_C = (0.5, 22.0)
 
-SKIN_UNDER_CLOTHING_K = 306.5
-"""Skin under clothing, kelvin (33.4 C; the inner side of the clothing's insulation)."""
+SKIN_UNDER_CLOTHING_K = 306.0
+"""Skin under clothing, kelvin (32.9 C; the inner side of the clothing's insulation): the
+default of :func:`clothing_surface_k`; the generator passes ``people.skin_temperature_k``."""
 
 EXPOSED_SKIN_COUPLING = (0.70, 0.85)
 """Bare skin (face, hands): ``T = air + k (skin - air)``, ``k`` uniform in this
@@ -253,7 +254,8 @@ class Appearance:
         man_k = cond.air_k + float(rng.uniform(*people.mannequin_offset_k))
         man_e = float(rng.uniform(*people.mannequin_emissivity))
         tau = float(rng.uniform(*people.wet_time_constant_s))
-        resid = float(rng.uniform(*people.wet_residual))
+        # a mannequin has no warmth of its own to keep a wet surface above the water's
+        resid = 0.0 if mannequin else float(rng.uniform(*people.wet_residual))
         skin_core = float(people.skin_temperature_k)
         return cls(mannequin, clo, float(clothing_surface_k(cond.air_k, clo, skin_core)), cloth_e,
                    cond.air_k + coupling * (skin_core - cond.air_k), float(people.skin_emissivity), man_k, man_e,

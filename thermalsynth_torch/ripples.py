@@ -39,7 +39,7 @@ import math
 
 import numpy as np
 
-from .roi import Box
+from .roi import Box, intersection
 
 __all__ = ["RippleParams", "entry_ripples", "ripple_patch", "ripple_box", "add_ripples", "group_speed",
            "phase_speed", "ring_radius_m", "water_points", "G", "SIGMA_RHO", "AA_SIGMA_PX", "CUTOFF_LEVELS"]
@@ -323,14 +323,6 @@ def _disc_box(scene, centre: np.ndarray, radius: float, frame_size) -> Box | Non
     return projected_box(scene.camera, pts, frame_size, margin=1)
 
 
-def _union(a: Box | None, b: Box | None) -> Box | None:
-    if a is None:
-        return b
-    if b is None:
-        return a
-    return Box(min(a.y0, b.y0), max(a.y1, b.y1), min(a.x0, b.x0), max(a.x1, b.x1))
-
-
 def _water_bbox(scene, frame_size) -> Box | None:
     """Pixel box of the water polygon (a pixel centre inside it lies inside this box)."""
     poly = np.asarray(scene.water_polygon, np.float64)
@@ -339,13 +331,6 @@ def _water_bbox(scene, frame_size) -> Box | None:
     x0, y0 = max(int(lo[0]), 0), max(int(lo[1]), 0)
     x1, y1 = min(int(hi[0]), w), min(int(hi[1]), h)
     return Box(y0, y1, x0, x1) if x0 < x1 and y0 < y1 else None
-
-
-def _intersect(a: Box | None, b: Box | None) -> Box | None:
-    if a is None or b is None:
-        return None
-    y0, y1, x0, x1 = max(a.y0, b.y0), min(a.y1, b.y1), max(a.x0, b.x0), min(a.x1, b.x1)
-    return Box(y0, y1, x0, x1) if y0 < y1 and x0 < x1 else None
 
 
 def ripple_box(scene, entry_xy, t_since_entry_s, params: RippleParams, frame_size=None) -> Box | None:
@@ -357,7 +342,7 @@ def ripple_box(scene, entry_xy, t_since_entry_s, params: RippleParams, frame_siz
     r = max((_extent(params, float(ti)) for ti in t), default=0.0)
     if r <= 0.0:
         return None
-    return _intersect(_disc_box(scene, entry, r, fs), _water_bbox(scene, fs))
+    return intersection(_disc_box(scene, entry, r, fs), _water_bbox(scene, fs))
 
 
 def water_points(scene, box: Box) -> dict[str, np.ndarray]:

@@ -63,6 +63,22 @@ class Box:
         return Box(0, frame_size[0], 0, frame_size[1])
 
 
+def union_of(boxes) -> Box | None:
+    """The smallest box holding every box of ``boxes`` (``None`` entries ignored); None if none."""
+    b = [x for x in boxes if x is not None]
+    if not b:
+        return None
+    return Box(min(x.y0 for x in b), max(x.y1 for x in b), min(x.x0 for x in b), max(x.x1 for x in b))
+
+
+def intersection(a: Box | None, b: Box | None) -> Box | None:
+    """The overlap of ``a`` and ``b``, or None when either is None or they do not overlap."""
+    if a is None or b is None:
+        return None
+    y0, y1, x0, x1 = max(a.y0, b.y0), min(a.y1, b.y1), max(a.x0, b.x0), min(a.x1, b.x1)
+    return Box(y0, y1, x0, x1) if y0 < y1 and x0 < x1 else None
+
+
 def mask_bbox(mask: Tensor) -> Box | None:
     """Tight box of the nonzero pixels of ``mask`` ``(..., H, W)`` over all
     leading dims (all frames of a clip share one ROI); ``None`` if empty."""

@@ -26,7 +26,6 @@ from .crowd import (
     person_meshes,
     reflection_occluders,
     render_people,
-    union_of,
     wave_smear,
 )
 from .display import Appearance, ThermalConditions, agc_gain_factor, scene_relative_levels
@@ -48,7 +47,7 @@ from .motion.pose import blend
 from .people import PARTS, Phenotype, choose_lod, sample_phenotype
 from .render import RenderMesh, get_worker_renderer
 from .ripples import RippleParams, add_ripples, ripple_patch
-from .roi import JPEG_ALIGN, Box, align_box
+from .roi import JPEG_ALIGN, Box, align_box, union_of
 from .scene import HarbourScene
 from .sensor import SensorParams, apply_sensor, log_uniform, shaken_homographies
 from .shader import MATERIAL_EMISSIVITY, PAPER_BODY_TEMPERATURE_K, blend_emissivity, color_emissivity, luminance
@@ -138,7 +137,7 @@ def _projected_height_px(camera: PinholeCamera, m: np.ndarray, height_m: float) 
 
 
 union_box = union_of
-"""The smallest box holding every box given (:func:`~thermalsynth_torch.crowd.union_of`)."""
+"""The smallest box holding every box given (:func:`~thermalsynth_torch.roi.union_of`)."""
 
 
 def _intersects(a: Box, b: Box) -> bool:
@@ -368,13 +367,13 @@ colour emissivity detail does not show."""
 
 def add_reflections(cfg: Config, st: WorkerState, comp: np.ndarray, crowd: list[Person], looks: list[Appearance],
                     cond: ThermalConditions, t_wets: list[np.ndarray | None], people_mask: np.ndarray,
-                    occlusion: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+                    occlusion: np.ndarray, gain_scale: float, rng: np.random.Generator) -> np.ndarray:
     """``comp`` (T, H, W) 8-bit levels with the people's reflections on the
     water added (:mod:`~thermalsynth_torch.crowd`): each person above the
     water mirrored about it, rendered with the quay as occluder, shaded with a
     share ``people.water_reflectance`` (drawn from ``rng``) of its contrast
-    over the scene, smeared by the waves; never over a person
-    (``people_mask``) or a near occluder."""
+    over the scene (with the clip's ``gain_scale``), smeared by the waves;
+    never over a person (``people_mask``) or a near occluder."""
     drop = cfg.scene.drop_m
     mirrored = [[mirror_on_water(v, drop) for v in p.vertices_world] for p in crowd]
     h, w = st.scene.frame_size
@@ -394,11 +393,13 @@ def add_reflections(cfg: Config, st: WorkerState, comp: np.ndarray, crowd: list[
     part_roi = np.where(keep > 0, part[:, r, c], -1).astype(np.int16)
     eps, temp = people_maps(cfg, rng, part_roi, looks, cond, t_wets)
     rho = float(rng.uniform(*cfg.people.water_reflectance))
-    lev = shade_agc(st, np.ascontiguousarray(albedo[:, :, r, c]), eps, temp, cond, 128.0 - st.shader.level, 1.0)
-    delta = (lev.numpy() - 128.0) * rho * keep
+    lev = shade_agc(st, np.ascontiguousarray(albedo[:, :, r, c]), eps, temp, cond, 128.0 - st.shader.level,
+                    gain_scale)
+    delta = wave_smear(((lev.numpy() - 128.0) * rho * keep).astype(np.float32), rng, cfg.motion.frame_interval_s)
+    # the smear spreads a pixel or two: keep it off the people and the occluders it now reaches
+    delta *= (1.0 - people_mask[:, r, c]) * ~occlusion[r, c]
     out = comp.copy()
-    out[:, r, c] = np.clip(out[:, r, c] + wave_smear(delta.astype(np.float32), rng, cfg.motion.frame_interval_s),
-                           0.0, 255.0)
+    out[:, r, c] = np.clip(out[:, r, c] + delta, 0.0, 255.0)
     return out
 
 
@@ -407,9 +408,9 @@ def add_entry_ripples(cfg: Config, st: WorkerState, comp: np.ndarray, motion: Mo
     """The composite ``comp`` (T, H, W) float32 8-bit levels with the splash
     and rings of the fall's entry (:mod:`~thermalsynth_torch.ripples`, ranges
     from ``cfg.ripples``, drawn from ``rng``) added on the water pixels, not
-    over the people (``people_mask``, which the water lies under). The
+    over the people and occluders (``people_mask``, (T, H, W) in [0, 1]). The
     rings centre on the centre of mass of the frame nearest the entry (a
-    floating body drifts at most ~1.5 m in the after-entry seconds)."""
+    floating body drifts at most ~1.7 m in the after-entry seconds)."""
     rc = cfg.ripples
     prm = RippleParams.sample(rng, wavelength_m=rc.wavelength_m, ring_amplitude_levels=rc.ring_amplitude_levels,
                               splash_amplitude_levels=rc.splash_amplitude_levels,
@@ -474,29 +475,31 @@ def shade_agc(st: WorkerState, albedo: np.ndarray, eps_m: np.ndarray, temp: np.n
 
 def composite_person(cfg: Config, st: WorkerState, frames: np.ndarray, layers: PersonLayers,
                      rng: np.random.Generator, seed: int, timer: _Timer | None = None, *,
-                     cond: ThermalConditions | None = None, mannequin: bool = False,
-                     t_wet_s: np.ndarray | None = None, looks: list[Appearance] | None = None,
-                     t_wets: list[np.ndarray | None] | None = None, n_people: int = 1) -> np.ndarray:
+                     cond: ThermalConditions | None = None, looks: list[Appearance] | None = None,
+                     t_wets: list[np.ndarray | None] | None = None, n_people: int = 1,
+                     gain_scale: float | None = None, base_level: float | None = None) -> np.ndarray:
     """Shade the person (thermal maps drawn from ``rng``), post-process and
     composite onto ``frames`` (T, H, W) float32, 8-bit levels; the composite
     in 8-bit levels, same shape.
 
-    ``people.preset: insulated`` draws the :class:`~thermalsynth_torch.display.Appearance`
-    under ``cond`` (drawn from the priors when None), a mannequin's with
-    ``mannequin``, cooling after ``t_wet_s`` (see :func:`wet_times`);
-    ``shader.display: agc`` shows it relative to the scene, over the frame's
-    median level, and composites it over the background. Layers of several
-    people (:mod:`~thermalsynth_torch.crowd`: ``n_people``, or one of
-    ``looks`` and ``t_wets`` per person) shade each person with its own
-    draws."""
+    ``people.preset: insulated`` shades each person ``k`` with ``looks[k]``
+    (:class:`~thermalsynth_torch.display.Appearance`; one person's drawn under
+    ``cond`` when None, ``cond`` itself from the priors when None), cooling
+    after ``t_wets[k]`` (:func:`wet_times`); ``shader.display: agc`` shows
+    them relative to the scene, over ``base_level`` (default: the median of
+    ``frames[0]``; a caller holding a crop passes the full frame's), and
+    composites them over the background. ``gain_scale``: the clip's contrast
+    multiplier (drawn from ``rng`` when None, :func:`contrast_scale`). Layers
+    of several people (:mod:`~thermalsynth_torch.crowd`: ``n_people``) give
+    each person its own draws."""
     t, h, w = frames.shape
     r, c = layers.box.slices()
     if cfg.people.preset == "insulated":
         if cond is None:
             cond = ThermalConditions.of_clip(BackgroundClip(frames.astype(np.uint8), "frames"), rng)
         if looks is None:
-            looks = [Appearance.sample(rng, cfg.people, cond, mannequin)]
-        eps, temp = people_maps(cfg, rng, layers.part[:, r, c], looks, cond, t_wets or [t_wet_s])
+            looks = [Appearance.sample(rng, cfg.people, cond, False)]
+        eps, temp = people_maps(cfg, rng, layers.part[:, r, c], looks, cond, t_wets or [None] * len(looks))
     elif n_people > 1:
         eps, temp = people_maps(cfg, rng, layers.part[:, r, c], None, None, [None] * n_people)
     else:
@@ -505,12 +508,13 @@ def composite_person(cfg: Config, st: WorkerState, frames: np.ndarray, layers: P
     albedo = np.ascontiguousarray(layers.albedo[:, :, r, c])
     # Shade the ROI only: outside it the foreground is black by definition.
     p = torch.zeros((t, h, w), dtype=torch.float32)
+    g = contrast_scale(cfg, rng) if gain_scale is None else gain_scale
     if cfg.shader.display == "agc":
-        p[:, r, c] = shade_agc(st, albedo, np.ascontiguousarray(eps), np.ascontiguousarray(temp), cond,
-                               float(np.median(frames[0])), contrast_scale(cfg, rng))
+        base = float(np.median(frames[0])) if base_level is None else base_level
+        p[:, r, c] = shade_agc(st, albedo, np.ascontiguousarray(eps), np.ascontiguousarray(temp), cond, base, g)
     else:
         p[:, r, c] = st.shader(torch.from_numpy(albedo), torch.from_numpy(np.ascontiguousarray(eps)),
-                               torch.from_numpy(np.ascontiguousarray(temp)), gain_scale=contrast_scale(cfg, rng))
+                               torch.from_numpy(np.ascontiguousarray(temp)), gain_scale=g)
     mask_t = torch.from_numpy(layers.mask)
     if timer is not None:
         timer.lap("shade")
@@ -702,17 +706,19 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
     t_wets = [wet_times(p.motion) for p in crowd]
     comp_np = frames  # nothing of a person in view: the background as it is
     if drawn is not None and drawn.mask.any():
-        looks = None
+        looks, gain_scale = None, None
         if cfg.people.preset == "insulated":
             looks = [Appearance.sample(rng, cfg.people, cond, mannequin and k == 0) for k in range(len(crowd))]
-        comp_np = composite_person(cfg, st, frames, drawn, rng, seed, timer, cond=cond, mannequin=mannequin,
-                                   looks=looks, t_wets=t_wets, n_people=len(crowd))
+            gain_scale = contrast_scale(cfg, rng)
+        comp_np = composite_person(cfg, st, frames, drawn, rng, seed, timer, cond=cond, looks=looks, t_wets=t_wets,
+                                   n_people=len(crowd), gain_scale=gain_scale)
         if cfg.people.reflections:
             comp_np = add_reflections(cfg, st, comp_np, crowd, looks, cond, t_wets, drawn.mask, occlusion,
-                                      np.random.default_rng(int(rng.integers(2**63))))
+                                      gain_scale, np.random.default_rng(int(rng.integers(2**63))))
         if cfg.ripples.enabled and label == 1 and t_wets[0] is not None:
             # Drawn after the person, like the reflections: switching ripples on leaves the person as it was.
-            comp_np = add_entry_ripples(cfg, st, comp_np, person.motion, t_wets[0], drawn.mask,
+            comp_np = add_entry_ripples(cfg, st, comp_np, person.motion, t_wets[0],
+                                        np.maximum(drawn.mask, occlusion[None]),
                                         np.random.default_rng(int(rng.integers(2**63))))
     sensor = None
     if cfg.sensor.enabled:
@@ -727,7 +733,7 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
                                               st.scene, t, cfg.motion.frame_interval_s, occlusion=occlusion)
         depth = None if geom is None else st.scene.camera.project(geom.com_world)[1]
         comp_np = draw_distractors(comp_np, distractors, st.scene, occlusion=occlusion,
-                                   person_mask=mask if geom is not None else None, person_depth_m=depth)
+                                   person_mask=None if drawn is None else drawn.mask, person_depth_m=depth)
     clip = warp_clip(comp_np, st, cfg, sensor)
     timer.lap("warp")
     meta = SampleMeta(label=label, kind="empty" if person is None else person.kind, background_id=bg.clip_id,

@@ -6,7 +6,10 @@ Top row: a real LTD frame, then the first frame of one fall clip of each
 config (full 384x288 composite, the water polygon outlined); bottom row: the
 three warped frames of the real frame's water (repeated) and of each clip.
 The clips are the same split index for every config, so the motion and body
-are the same where the configs draw them alike.
+are the same where the configs draw them alike. A config may carry overrides
+after a colon, comma-separated, e.g. ``default:people.mannequin_ratio=1.0``
+(a mannequin fall) or ``default:motion.after_entry_weight=1.0`` (seconds after
+entry); ``--titles`` names the columns.
 """
 from __future__ import annotations
 
@@ -30,7 +33,8 @@ def _label(img: np.ndarray, text: str) -> np.ndarray:
 
 
 def _fall_clip(config: str, index: int, split: str = "val") -> tuple[np.ndarray, np.ndarray]:
-    cfg = load_config(config, ["motion.fall_ratio=1"])
+    name, _, extra = config.partition(":")
+    cfg = load_config(name, ["motion.fall_ratio=1", *[o for o in extra.split(",") if o]])
     ds = ThermalSynthDataset(cfg, split=split, num_samples=index + 1)
     st = ds._worker()
     clip, _, _, full = render_sample(cfg, st, np.random.default_rng(ds.sample_seed(index)), seed=index,
@@ -44,21 +48,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frame", type=int, default=1, help="which real frame (natural order)")
     ap.add_argument("--configs", nargs="+", default=["default", "paper_alexnet"])
     ap.add_argument("--index", type=int, default=8, help="val-split index of the fall clip shown")
+    ap.add_argument("--titles", nargs="+", help="column titles (default: the config specs)")
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args(argv)
+    titles = args.titles or list(args.configs)
+    if len(titles) != len(args.configs):
+        ap.error("--titles needs one title per config")
     real = read_grey(list_images(args.real)[args.frame]).astype(np.float32)
-    cfg0 = load_config(args.configs[0])
+    cfg0 = load_config(args.configs[0].partition(":")[0])
     poly = np.array(cfg0.warp.polygon, np.float32)
     top = [_label(real, f"real {list_images(args.real)[args.frame].stem[:20]}")]
     crops = [water_warp_opencv(np.repeat(real[None], 3, 0), cfg0.warp.polygon)]
-    for name in args.configs:
+    for name, title in zip(args.configs, titles, strict=True):
         full, clip = _fall_clip(name, args.index)
-        top.append(_label(np.clip(full[0], 0, 255), f"{name}: a fall, frame 0"))
+        top.append(_label(np.clip(full[0], 0, 255), f"{title}: a fall, frame 0"))
         crops.append(np.clip(clip * 255.0, 0, 255))
     for img in top:
         cv2.polylines(img, [np.round(poly).astype(np.int32)], True, (0, 200, 255), 1)
     bottom = []
-    for c, name in zip(crops, ["real water, still"] + list(args.configs), strict=True):
+    for c, name in zip(crops, ["real water, still"] + titles, strict=True):
         strip = np.hstack([np.pad(f, ((0, 0), (0, 4)), constant_values=255) for f in c]).astype(np.uint8)
         strip = cv2.resize(strip, (384, int(round(strip.shape[0] * 384 / strip.shape[1]))))
         bottom.append(_label(strip, name))

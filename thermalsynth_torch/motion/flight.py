@@ -176,7 +176,7 @@ class Afloat:
         w = np.asarray(p.after_entry_variant_weights, dtype=np.float64)
         variant = p.AFTER_ENTRY_VARIANTS[int(rng.choice(len(w), p=w / w.sum()))]
         limp = variant == "limp"
-        depth = uniform_in(rng, p.after_entry_limp_depth_range if limp else p.after_entry_depth_range) * h
+        depth = uniform_in(rng, p.after_entry_limp_depth_range if limp else p.float_depth_range) * h
         speed = uniform_in(rng, p.after_entry_drift_m_s)
         ang = math.pi / 2 + float(rng.uniform(0.0, math.pi))  # vx <= 0
         bob, bob_hz = uniform_in(rng, p.after_entry_bob_m), uniform_in(rng, p.after_entry_bob_hz)

@@ -129,7 +129,7 @@ class MotionParams:
     limbs hanging), drifting at ``after_entry_drift_m_s`` (m/s, horizontal,
     away from or along the wall, reached with the stop's time constant),
     bobbing by ``after_entry_bob_m`` (amplitude, metres) at
-    ``after_entry_bob_hz`` (Hz), the COM ``after_entry_depth_range`` (fraction
+    ``after_entry_bob_hz`` (Hz), the COM ``float_depth_range`` (fraction
     of the height) under the surface upright (head and shoulders out), and
     ``after_entry_limp_depth_range`` face down (the back at the surface).
 
@@ -170,7 +170,6 @@ class MotionParams:
     after_entry_drift_m_s: tuple[float, float] = (0.03, 0.3)
     after_entry_bob_m: tuple[float, float] = (0.015, 0.06)
     after_entry_bob_hz: tuple[float, float] = (0.3, 0.9)
-    after_entry_depth_range: tuple[float, float] = (0.2, 0.33)
     after_entry_limp_depth_range: tuple[float, float] = (0.0, 0.04)
 
     AFTER_ENTRY_MIN_S = 0.1
@@ -263,7 +262,7 @@ SPAN_BOUNDS: dict[str, tuple[float, float]] = {
     "water_stop_time_range_s": (0.05, 3.0), "swim_x_range_m": (-math.inf, -0.2),
     "swim_speed_range_m_s": (0.0, 2.0), "after_entry_s": (0.1, 60.0),
     "after_entry_drift_m_s": (0.0, 2.0), "after_entry_bob_m": (0.0, 0.3), "after_entry_bob_hz": (0.05, 3.0),
-    "after_entry_depth_range": (0.1, 0.45), "after_entry_limp_depth_range": (-0.05, 0.2),
+    "after_entry_limp_depth_range": (-0.05, 0.2),
 }
 """Allowed (low, high) bounds of each range field of :class:`MotionParams` (the
 configuration's fields of the same names use the same bounds)."""
