@@ -1,5 +1,6 @@
-# Quick CPU run: about ten minutes on a 2-core CPU, clip generation included,
-# then the best model is scored on 2,000 clips of the synthetic test split.
+# Quick CPU run: 52 minutes on this session's 2-core CPU (about ten on a faster
+# one with the earlier, simpler generator), clip generation included, then the
+# best model is scored on 2,000 clips of the synthetic test split.
 #   time python train.py --config configs/quick.yaml      (writes runs/quick/)
 #   thermalsynth-train --config quick                     (the same, installed from a wheel)
 # Scene, post-processing and motions are the paper's; the appearance and the
