@@ -39,7 +39,7 @@ import math
 
 import numpy as np
 
-from .roi import Box, intersection
+from .roi import Box, intersection, polygon_box
 
 __all__ = ["RippleParams", "entry_ripples", "ripple_patch", "ripple_box", "add_ripples", "group_speed",
            "phase_speed", "ring_radius_m", "water_points", "G", "SIGMA_RHO", "AA_SIGMA_PX", "CUTOFF_LEVELS"]
@@ -325,12 +325,7 @@ def _disc_box(scene, centre: np.ndarray, radius: float, frame_size) -> Box | Non
 
 def _water_bbox(scene, frame_size) -> Box | None:
     """Pixel box of the water polygon (a pixel centre inside it lies inside this box)."""
-    poly = np.asarray(scene.water_polygon, np.float64)
-    lo, hi = np.floor(poly.min(axis=0)), np.ceil(poly.max(axis=0)) + 1
-    h, w = frame_size
-    x0, y0 = max(int(lo[0]), 0), max(int(lo[1]), 0)
-    x1, y1 = min(int(hi[0]), w), min(int(hi[1]), h)
-    return Box(y0, y1, x0, x1) if x0 < x1 and y0 < y1 else None
+    return polygon_box(scene.water_polygon, frame_size)
 
 
 def ripple_box(scene, entry_xy, t_since_entry_s, params: RippleParams, frame_size=None) -> Box | None:

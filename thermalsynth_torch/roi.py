@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -76,6 +77,17 @@ def intersection(a: Box | None, b: Box | None) -> Box | None:
     if a is None or b is None:
         return None
     y0, y1, x0, x1 = max(a.y0, b.y0), min(a.y1, b.y1), max(a.x0, b.x0), min(a.x1, b.x1)
+    return Box(y0, y1, x0, x1) if y0 < y1 and x0 < x1 else None
+
+
+def polygon_box(polygon, frame_size: tuple[int, int]) -> Box | None:
+    """Pixel box of an image polygon ``(N, 2)`` of (x, y) pixels, clipped to
+    ``frame_size`` (H, W): every pixel centre inside the polygon lies inside
+    it; None when the clipped box is empty."""
+    p = np.asarray(polygon, np.float64)
+    h, w = frame_size
+    y0, y1 = max(int(np.floor(p[:, 1].min())), 0), min(int(np.ceil(p[:, 1].max())) + 1, h)
+    x0, x1 = max(int(np.floor(p[:, 0].min())), 0), min(int(np.ceil(p[:, 0].max())) + 1, w)
     return Box(y0, y1, x0, x1) if y0 < y1 and x0 < x1 else None
 
 

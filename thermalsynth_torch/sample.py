@@ -47,7 +47,7 @@ from .motion.pose import blend
 from .people import PARTS, Phenotype, choose_lod, sample_phenotype
 from .render import RenderMesh, get_worker_renderer
 from .ripples import RippleParams, add_ripples, ripple_patch
-from .roi import JPEG_ALIGN, Box, align_box, union_of
+from .roi import JPEG_ALIGN, Box, align_box, polygon_box, union_of
 from .scene import HarbourScene
 from .sensor import SensorParams, apply_sensor, log_uniform, shaken_homographies
 from .shader import MATERIAL_EMISSIVITY, PAPER_BODY_TEMPERATURE_K, blend_emissivity, color_emissivity, luminance
@@ -145,10 +145,8 @@ def _intersects(a: Box, b: Box) -> bool:
 
 
 def water_box(scene: HarbourScene) -> Box:
-    p = scene.water_polygon
-    h, w = scene.frame_size
-    return Box(max(int(np.floor(p[:, 1].min())), 0), min(int(np.ceil(p[:, 1].max())) + 1, h),
-               max(int(np.floor(p[:, 0].min())), 0), min(int(np.ceil(p[:, 0].max())) + 1, w))
+    """Pixel box of the scene's water polygon (:func:`~thermalsynth_torch.roi.polygon_box`)."""
+    return polygon_box(scene.water_polygon, scene.frame_size)
 
 
 # ------------------------------------------------------------------ the sample

@@ -27,18 +27,14 @@ from typing import Protocol
 import numpy as np
 
 from .geometry import penetration
-from .params import Motion, MotionParams, State, draw_arm, uniform_in
+from .params import Motion, MotionParams, State, uniform_in
 from .pose import (
-    Wiggle,
     blend,
-    leg,
     matrix_to_rotvec,
-    pose_from,
     rot_x,
     rot_z,
     rotvec_to_matrix,
     smoothstep,
-    spine_bend,
     yaw_facing,
 )
 from .quayside import TreadPose
@@ -192,13 +188,8 @@ class Afloat:
     @classmethod
     def limp_pose(cls, rng: np.random.Generator) -> TreadPose:
         """Face down, limbs hanging and slowly moved by the water (a :class:`TreadPose`: base + wiggle)."""
-        q: dict = {}
-        for side in "lr":
-            q.update(draw_arm(rng, side, cls.LIMP_ARMS))
-            q.update(leg(side, uniform_in(rng, cls.LIMP_HIP_RAD), uniform_in(rng, cls.LIMP_KNEE_RAD), ankle=-0.4))
-        q["spine"] = spine_bend(uniform_in(rng, cls.LIMP_SPINE_RAD))
-        q["neck"] = spine_bend(uniform_in(rng, cls.LIMP_NECK_RAD))
-        return TreadPose(pose_from(q), Wiggle.sample(rng, cls.LIMP_WIGGLE_RAD, cls.LIMP_WIGGLE_HZ))
+        return TreadPose.draw(rng, cls.LIMP_ARMS, cls.LIMP_HIP_RAD, cls.LIMP_KNEE_RAD, -0.4, cls.LIMP_SPINE_RAD,
+                              cls.LIMP_NECK_RAD, cls.LIMP_WIGGLE_RAD, cls.LIMP_WIGGLE_HZ)
 
     def apply(self, water: Water, tread: TreadPose, drop_m: float) -> tuple[Water, TreadPose]:
         """The fall's water phase and pose with this body afloat."""

@@ -274,13 +274,21 @@ class TreadPose:
 
     @classmethod
     def sample(cls, rng: np.random.Generator) -> TreadPose:
+        return cls.draw(rng, cls.ARMS, cls.HIP_RAD, cls.KNEE_RAD, -0.3, cls.SPINE_RAD, cls.NECK_RAD, cls.WIGGLE_RAD,
+                        cls.WIGGLE_HZ)
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator, arms, hip_rad, knee_rad, ankle_rad: float, spine_rad, neck_rad,
+             wiggle_rad, wiggle_hz) -> TreadPose:
+        """A pose in the water from these ranges (radians; ``arms`` as :func:`~.params.draw_arm`
+        takes them), drawn arm and leg per side, then spine, neck and the wiggle."""
         q: dict[str, Sequence[float]] = {}
         for s in "lr":
-            q.update(draw_arm(rng, s, cls.ARMS))
-            q.update(leg(s, uniform_in(rng, cls.HIP_RAD), uniform_in(rng, cls.KNEE_RAD), ankle=-0.3))
-        q["spine"] = spine_bend(uniform_in(rng, cls.SPINE_RAD))
-        q["neck"] = spine_bend(uniform_in(rng, cls.NECK_RAD))
-        return cls(pose_from(q), Wiggle.sample(rng, cls.WIGGLE_RAD, cls.WIGGLE_HZ))
+            q.update(draw_arm(rng, s, arms))
+            q.update(leg(s, uniform_in(rng, hip_rad), uniform_in(rng, knee_rad), ankle=ankle_rad))
+        q["spine"] = spine_bend(uniform_in(rng, spine_rad))
+        q["neck"] = spine_bend(uniform_in(rng, neck_rad))
+        return cls(pose_from(q), Wiggle.sample(rng, wiggle_rad, wiggle_hz))
 
     def __call__(self, t: float) -> np.ndarray:
         return self.base + self.wiggle(t)
