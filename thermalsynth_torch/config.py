@@ -237,6 +237,12 @@ class PeopleConfig:
     water_reflectance: tuple = _f((0.05, 0.25), range=True, ge=0.0, le=1.0,
                                   doc="share of a person's contrast its reflection shows (1 - the water's "
                                       "emissivity at the camera's grazing angle), per clip")
+    body_pool: int = _f(0, ge=0, le=100000,
+                        doc="phenotypes (rest bodies) per pool generation that clips share, so a body is built "
+                            "once per generation instead of once per person (thermalsynth_torch.body_pool); "
+                            "0: every person draws a fresh phenotype")
+    body_pool_refresh: int = _f(2000, ge=1, doc="clips (sample indices) per body-pool generation: sample i uses "
+                                                "generation i // body_pool_refresh")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -325,10 +331,15 @@ class TrainConfig:
     weight_decay: float = _f(0.0, ge=0.0, le=1.0, doc="L2 weight decay (sgd) or decoupled decay (adamw)")
     batch_size: int = _f(32, ge=1, le=65536, doc="samples per step (per process under DDP)")
     epochs: int = _f(20, ge=1, doc="epochs of dataset.epoch_size samples")
-    passes: int = _f(1, ge=1, le=100,
-                     doc="training passes over each epoch's samples: the first streams them from the generator "
-                         "and keeps them in memory (uint8, like the validation set), the others replay them "
-                         "reshuffled; more than 1 trades fresh samples for speed where the generator limits")
+    passes: int | str = _f(1, ge=1, le=100, or_auto=True,
+                           doc="training passes over each epoch's samples: the first streams them from the "
+                               "generator and keeps them in memory (uint8, like the validation set), the others "
+                               "replay them reshuffled; more than 1 trades fresh samples for speed where the "
+                               "generator limits. auto: every fresh batch is trained on as it arrives and, while "
+                               "the next one is not ready, the step trains on batches drawn from the epoch's "
+                               "store, at most max_passes uses per clip on average (thermalsynth_torch.trainer)")
+    max_passes: int = _f(8, ge=1, le=100, doc="passes: auto: at most this many steps per fresh batch (the first "
+                                              "on the batch itself, the rest replayed)")
     val_size: int = _f(34596, ge=2, doc="fixed synthetic validation samples (paper: 17,298 per class)")
     test_size: int = _f(2000, ge=0, doc="synthetic test samples evaluated after training (0: skip)")
     num_workers: int = _f(2, ge=0, le=256, doc="DataLoader workers per process")
@@ -518,6 +529,11 @@ def _check_bounds(key: str, value: Any, meta: Mapping[str, Any]) -> None:
 
 
 def _check_field(key: str, value: Any, tp: Any, meta: Mapping[str, Any]) -> Any:
+    if meta.get("or_auto"):
+        if value == "auto":
+            return "auto"
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key}: expected an integer or 'auto', got {value!r}")
     origin = typing.get_origin(tp)
     if origin in (typing.Union, types.UnionType):
         args = [a for a in typing.get_args(tp) if a is not type(None)]

@@ -26,6 +26,7 @@ import dataclasses
 import json
 import math
 import os
+import queue
 import shutil
 import signal
 import sys
@@ -131,6 +132,118 @@ def make_loader(stream: ClipStream, cfg: Config, device: torch.device) -> DataLo
                       multiprocessing_context="fork" if nw > 0 else None)
 
 
+class FreshBatches:
+    """The loader's batches, fetched ahead by a background thread so that the
+    training loop can ask whether the next one has arrived without waiting
+    for it (``train.passes: auto``). At most ``depth`` batches wait in the
+    queue (the loader's own prefetch comes on top); :meth:`close` stops the
+    thread and closes the batch iterator, which shuts its workers down."""
+
+    _END = object()
+
+    def __init__(self, batches: Iterator, depth: int = 2) -> None:
+        self._q: queue.Queue = queue.Queue(maxsize=depth)
+        self._stop = threading.Event()
+        self._batches = batches
+        self._thread = threading.Thread(target=self._fill, name="thermalsynth-fresh-batches", daemon=True)
+        self._thread.start()
+
+    def _fill(self) -> None:
+        try:
+            for b in self._batches:
+                if not self._put(b):
+                    return
+            self._put(self._END)
+        except BaseException as e:  # the loader's error reaches the training loop, which re-raises it
+            self._put(e)
+        finally:
+            close = getattr(self._batches, "close", None)
+            if close is not None:
+                close()
+
+    def _put(self, item: Any) -> bool:
+        while not self._stop.is_set():
+            try:
+                self._q.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def get(self, block: bool):
+        """The next batch; None when ``block`` is False and none has arrived;
+        StopIteration at the end of the stream; the loader's exception, raised."""
+        try:
+            item = self._q.get(block=block)
+        except queue.Empty:
+            return None
+        if item is self._END:
+            raise StopIteration
+        if isinstance(item, BaseException):
+            raise item
+        return item
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=120.0)
+
+
+class InlineBatches:
+    """:class:`FreshBatches`' interface over batches made in the calling
+    thread (no loader workers): every ``get`` waits for the next one."""
+
+    def __init__(self, batches: Iterator) -> None:
+        self._batches = batches
+
+    def get(self, block: bool):
+        return next(self._batches)
+
+    def close(self) -> None:
+        close = getattr(self._batches, "close", None)
+        if close is not None:
+            close()
+
+
+class ReplayStore:
+    """An epoch's clips in 8-bit levels for ``train.passes: auto``, and the
+    batches replayed from them: replay walks the store in rounds, each a
+    fresh permutation (drawn from ``generator``) of the clips stored when it
+    began; clips that arrive meanwhile join the next round. So every clip is
+    replayed about equally often, however late in the epoch it came."""
+
+    def __init__(self, capacity: int, generator: torch.Generator) -> None:
+        self.capacity, self.gen = capacity, generator
+        self.x: Tensor | None = None
+        self.y = torch.empty(capacity, dtype=torch.int64)
+        self.idx = torch.empty(capacity, dtype=torch.int64)
+        self.n = 0
+        self._order = torch.empty(0, dtype=torch.int64)
+
+    def __len__(self) -> int:
+        return self.n
+
+    def add(self, x: Tensor, y: Tensor, idx: Tensor) -> None:
+        """Keep a batch: ``x`` uint8 (B, T, H, W), labels and sample indices (B,)."""
+        b = len(y)
+        if self.n + b > self.capacity:
+            raise RuntimeError(f"replay store: {self.n} + {b} clips exceed its capacity of {self.capacity}")
+        if self.x is None:
+            self.x = torch.empty((self.capacity, *x.shape[1:]), dtype=torch.uint8)
+        self.x[self.n:self.n + b] = x
+        self.y[self.n:self.n + b] = y
+        self.idx[self.n:self.n + b] = idx
+        self.n += b
+
+    def batch(self, size: int) -> tuple[Tensor, Tensor, Tensor]:
+        """``size`` stored clips (uint8), labels, indices; the next of the current round."""
+        if self.n == 0:
+            raise RuntimeError("replay store: empty")
+        while len(self._order) < size:
+            self._order = torch.cat([self._order, torch.randperm(self.n, generator=self.gen)])
+        take, self._order = self._order[:size], self._order[size:]
+        return self.x[take], self.y[take], self.idx[take]
+
+
 # --------------------------------------------------------------------------- optimiser
 
 
@@ -210,7 +323,7 @@ def check_data(cfg: Config) -> None:
 def prepare_run(cfg: Config, d: Dist, load_weights: bool = True) -> FallDetector:
     """Seed, build the model and (rank 0) check the data source.
     ``load_weights`` False: a resumed run takes its weights from the checkpoint."""
-    if cfg.train.passes > 1:
+    if cfg.train.passes == "auto" or cfg.train.passes > 1:
         per_rank = math.ceil(cfg.dataset.epoch_size / d.world) * cfg.clip.n_frames * cfg.warp.height * cfg.warp.width
         if per_rank > REPLAY_MAX_BYTES:
             raise SetupError(f"train.passes={cfg.train.passes}: an epoch of dataset.epoch_size="
@@ -358,7 +471,8 @@ class RunLog:
         self.say(f"epoch {rec['epoch']}: train loss {rec['train_loss']:.4f} acc {rec['train_acc']:.4f} | "
                  f"val loss {rec['val_loss']:.4f} acc {rec['val_acc']:.4f} | {rec['samples_per_s']:.1f} samples/s, "
                  f"{rec['seconds']:.0f} s (waiting for data {rec['data_wait_s']:.0f} s; training step alone "
-                 f"{rec['step_samples_per_s']:.0f} samples/s)")
+                 f"{rec['step_samples_per_s']:.0f} samples/s; {rec['fresh_steps']} fresh steps, "
+                 f"{rec['replayed_steps']} replayed)")
 
     def say(self, text: str) -> None:
         if self.main:
@@ -385,6 +499,9 @@ class Position:
     seen: int = 0
     seconds: float = 0.0
     data_wait_s: float = 0.0
+    # passes: auto: fresh batches trained on so far in the epoch, and replayed steps (step = fresh + replayed).
+    fresh: int = 0
+    replayed: int = 0
 
 
 class Trainer:
@@ -403,7 +520,10 @@ class Trainer:
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp and d.device.type == "cuda")
         # One epoch: ``passes`` passes over the stream's batches, the first streamed, the rest replayed.
         self.pass_steps = steps_per_epoch(cfg.dataset.epoch_size, tc.batch_size, d.world, shards_per_rank(cfg))
-        self.steps = self.pass_steps * tc.passes
+        # passes: auto: an epoch is its pass_steps fresh batches plus however many replayed steps fit
+        # while they arrive; self.steps and the learning-rate schedule count the fresh ones.
+        self.auto = tc.passes == "auto"
+        self.steps = self.pass_steps * (1 if self.auto else tc.passes)
         self.total_steps = self.steps * tc.epochs
         self.pos = Position()
         self.best_val_acc, self.best_epoch = -1.0, -1
@@ -473,7 +593,8 @@ class Trainer:
     def sample_position(self) -> int:
         """Index of the next training sample of the stream, counted over all
         ranks (epoch start + samples of the epoch consumed so far)."""
-        streamed = min(self.pos.step, self.pass_steps)  # replay passes read no new samples
+        # replay passes read no new samples
+        streamed = self.pos.fresh if self.auto else min(self.pos.step, self.pass_steps)
         return self.pos.epoch * self.cfg.dataset.epoch_size + streamed * self.tc.batch_size * self.d.world
 
     def save_last(self) -> None:
@@ -488,8 +609,11 @@ class Trainer:
     def run(self) -> int:
         """Train to ``train.epochs``, then test the best model. Returns the exit code."""
         d, tc = self.d, self.tc
+        steps = (f"{self.steps} fresh steps of {tc.batch_size} per rank each, with replayed steps while the "
+                 f"generator works (passes: auto, at most {tc.max_passes} steps per fresh one)") if self.auto \
+            else f"{self.steps} steps of {tc.batch_size} per rank each"
         self.log.say(f"training {tc.model} on {d.device} x{d.world}: epochs {self.pos.epoch}..{tc.epochs - 1}, "
-                     f"{self.steps} steps of {tc.batch_size} per rank each; validation {tc.val_size} samples "
+                     f"{steps}; validation {tc.val_size} samples "
                      f"({'in memory' if self.val.in_memory else 'regenerated each time'}, "
                      f"{self.val.nbytes / 2**20:.0f} MiB per rank)")
         if tc.amp and not self.amp:
@@ -556,6 +680,8 @@ class Trainer:
         the first pass again, training only from where it stopped, so the
         store and the order are what the uninterrupted run had.
         """
+        if self.auto:
+            return self._train_epoch_auto()
         d, tc, pos = self.d, self.tc, self.pos
         replay = tc.passes > 1
         start = 0 if replay else pos.step
@@ -596,6 +722,71 @@ class Trainer:
             self.flush()
         return pos.step >= self.steps
 
+    def _train_epoch_auto(self) -> bool:
+        """The rest of the current epoch with ``train.passes: auto``: each fresh
+        batch is trained on as it arrives (and kept, uint8); while the next is
+        not ready the step trains on a batch of the store
+        (:class:`ReplayStore`), so the step never waits for the generator,
+        up to ``train.max_passes - 1`` replayed steps per fresh one. Under DDP
+        the ranks agree every step (one all-reduce of a flag): a fresh step
+        when every rank has its batch. Which steps are replayed depends on the
+        speed of the generator against the step, so a run is not repeatable
+        step by step (the samples are); a resumed epoch streams its first
+        ``fresh`` batches again into the store, then goes on."""
+        d, tc, pos = self.d, self.tc, self.pos
+        stream = ClipStream(self.cfg, "train", self.cfg.dataset.epoch_size, tc.batch_size, d.rank, d.world,
+                            epoch=pos.epoch, start_batch=0)
+        self.net.train()
+        per_step = tc.batch_size * d.world
+        bar = progress(total=self.pass_steps * per_step, desc=f"epoch {pos.epoch} (fresh)", main=d.main,
+                       initial=pos.fresh * per_step)
+        seed = np.random.SeedSequence([self.cfg.seed, pos.epoch, d.rank, pos.fresh, 0xA070]).generate_state(2)
+        store = ReplayStore(self.pass_steps * tc.batch_size,
+                            torch.Generator().manual_seed(int(seed[0]) << 32 | int(seed[1])))
+        # The loader's iterator (and its forked workers) is made here, in the main thread; with no
+        # workers nothing would run beside the step, so every step takes the next fresh batch.
+        batches = self._batches(iter(make_loader(stream, self.cfg, d.device)))
+        fresh = FreshBatches(batches) if tc.num_workers > 0 else InlineBatches(batches)
+        skip, pending = pos.fresh, None
+        try:
+            self._t_prev = time.perf_counter()
+            while pos.fresh < self.pass_steps and not self.signal:
+                if skip:  # rebuilding the store of a resumed epoch: trained on already
+                    x, y, idx = fresh.get(block=True)
+                    store.add(to_uint8(x), y, idx)
+                    skip -= 1
+                    self._t_prev = time.perf_counter()
+                    continue
+                if pending is None:
+                    pending = fresh.get(block=False)
+                may_replay = len(store) > 0 and pos.replayed < (tc.max_passes - 1) * pos.fresh
+                go_fresh = not may_replay or self._all_ranks(pending is not None)
+                if go_fresh:
+                    x, y, idx = pending if pending is not None else fresh.get(block=True)
+                    pending = None
+                    store.add(to_uint8(x), y, idx)
+                    pos.fresh += 1
+                    bar.update(len(y) * d.world)
+                else:
+                    xs, y, idx = store.batch(tc.batch_size)
+                    x = xs.float().div_(255.0)
+                    pos.replayed += 1
+                if not self._train_batch(x, y, idx, bar) or self.signal:
+                    return False
+        except StopIteration:
+            return False  # the stream ended early (a stop signal)
+        finally:
+            fresh.close()
+            bar.close()
+            self.flush()
+        return pos.fresh >= self.pass_steps
+
+    def _all_ranks(self, flag: bool) -> bool:
+        """``flag`` on every rank (one all-reduce under DDP)."""
+        if not self.d.on:
+            return flag
+        return int(self.d.sum(torch.tensor([0 if flag else 1], dtype=torch.int64))[0]) == 0
+
     def _replay_order(self, n: int, p: int) -> Tensor:
         """Permutation of the ``n`` stored samples for replay pass ``p`` (a
         function of seed, epoch, pass and rank only)."""
@@ -612,23 +803,30 @@ class Trainer:
         if self.debug is not None:
             loss_sum, _, n = self.flush()
             self.debug["train"].append({"epoch": pos.epoch, "step": pos.step, "indices": idx.tolist(),
-                                        "clip_sum": float(x.double().sum()), "loss": loss_sum / n})
+                                        "clip_sum": float(x.double().sum()), "loss": loss_sum / n,
+                                        "fresh": pos.fresh, "replayed": pos.replayed})
         pos.step += 1
         pos.global_step += 1
         self.run_steps += 1
         t_now = time.perf_counter()
         pos.seconds += t_now - self._t_prev
         self._t_prev = t_now
-        bar.update(len(y) * d.world)
+        if not self.auto:  # passes: auto counts the fresh batches on its bar itself
+            bar.update(len(y) * d.world)
         if pos.step % tc.log_every == 0 or pos.step == self.steps:
             loss_sum, correct, n = self.flush()
             if n:  # means over the steps since the last update
-                bar.set_postfix(loss=f"{loss_sum / n:.4f}", acc=f"{correct / n:.3f}")
-        return not (self.stopping() and pos.step < self.steps)
+                bar.set_postfix(loss=f"{loss_sum / n:.4f}", acc=f"{correct / n:.3f}",
+                                **({"replayed": pos.replayed} if self.auto else {}))
+        return not (self.stopping() and not self._epoch_done())
 
-    def _batches(self, loader: DataLoader) -> Iterator[tuple[Tensor, Tensor, Tensor]]:
-        """The loader's batches, ending early once a stop signal arrived (the
-        step in progress completes first, so the checkpoint is consistent)."""
+    def _epoch_done(self) -> bool:
+        return self.pos.fresh >= self.pass_steps if self.auto else self.pos.step >= self.steps
+
+    def _batches(self, loader: DataLoader | Iterator) -> Iterator[tuple[Tensor, Tensor, Tensor]]:
+        """The loader's batches (a loader or its iterator), ending early once a
+        stop signal arrived (the step in progress completes first, so the
+        checkpoint is consistent)."""
         it = iter(loader)
         while not self.signal:
             try:
@@ -645,8 +843,10 @@ class Trainer:
         """One SGD step; its loss and correct count go to the running sums."""
         d = self.d
         # The rate is a pure function of the step: a resumed run needs no scheduler state.
+        # passes: auto: the schedule follows the fresh batches (the replayed steps between them keep the rate)
+        at = self.pos.epoch * self.steps + max(self.pos.fresh - 1, 0) if self.auto else self.pos.global_step
         for group in self.opt.param_groups:
-            group["lr"] = learning_rate(self.tc, self.pos.global_step, self.total_steps)
+            group["lr"] = learning_rate(self.tc, at, self.total_steps)
         x = prepare(x.to(d.device, non_blocking=True), self.tc.channels_last)
         y = y.to(d.device, non_blocking=True)
         with autocast(d.device, self.amp):
@@ -687,6 +887,8 @@ class Trainer:
                "samples_per_s": float(sums[2]) / max(pos.seconds, 1e-9),
                "step_samples_per_s": float(sums[2]) / max(pos.seconds - pos.data_wait_s, 1e-9),
                "seconds": pos.seconds, "data_wait_s": pos.data_wait_s, "val_seconds": val_s,
+               "fresh_steps": pos.fresh if self.auto else min(pos.step, self.pass_steps),
+               "replayed_steps": pos.replayed if self.auto else max(pos.step - self.pass_steps, 0),
                "lr": self.opt.param_groups[0]["lr"]}
         finished = pos.epoch
         improved = m.accuracy > self.best_val_acc
