@@ -1,9 +1,12 @@
 """Clips per second of two revisions of this repository, alternating in one
 session (the machine is shared: only ratios within one run mean anything).
-Fall, no-fall and the default mix, one process each, background cache warm.
-Writes benchmarks/results/compare_revisions.json.
+Fall, no-fall and the default mix, one process each (one torch thread, like
+one DataLoader worker), background cache warm. Each revision reads its own
+``--config`` (default ``configs/default.yaml``, the shipped default; ``builtin``
+for the built-in defaults the paper presets start from). Writes
+benchmarks/results/compare_revisions.json.
 
-    python benchmarks/compare_revisions.py --before 16223d1 [--after WORKTREE] [-n 200] [--rounds 2]
+    python benchmarks/compare_revisions.py --before 16223d1 [--after WORKTREE] [-n 200] [--rounds 2] [--config C]
 
 ``--before`` is checked out into a temporary git worktree; ``--after``
 defaults to this working tree.
@@ -12,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -30,8 +34,9 @@ from thermalsynth_torch import load_config
 from thermalsynth_torch.dataset import ThermalSynthDataset
 from thermalsynth_torch.sample import _background
 out = {}
+cfg_path = None if sys.argv[3] == "builtin" else os.path.join(sys.argv[1], sys.argv[3])
 for name, ov in (("fall", ["motion.fall_ratio=1.0"]), ("no_fall", ["motion.fall_ratio=0.0"]), ("mix", [])):
-    ds = ThermalSynthDataset(load_config(None, ov), num_samples=10**6)
+    ds = ThermalSynthDataset(load_config(cfg_path, ov), num_samples=10**6)
     for i in range(5):
         ds.sample(10**6 + i)
     st = ds._worker()
@@ -45,9 +50,9 @@ print(json.dumps(out))
 '''
 
 
-def measure(tree: Path, n: int) -> dict:
-    r = subprocess.run([sys.executable, "-c", MEASURE, str(tree), str(n)], capture_output=True, text=True,
-                       cwd=tempfile.gettempdir())
+def measure(tree: Path, n: int, config: str) -> dict:
+    r = subprocess.run([sys.executable, "-c", MEASURE, str(tree), str(n), config], capture_output=True, text=True,
+                       cwd=tempfile.gettempdir(), env={**os.environ, "OMP_NUM_THREADS": "1"})
     if r.returncode:
         raise SystemExit(f"measuring {tree} failed:\n{r.stderr[-2000:]}")
     return json.loads(r.stdout.strip().splitlines()[-1])
@@ -59,6 +64,8 @@ def main() -> None:
     ap.add_argument("--after", type=Path, default=ROOT, help="a working tree (default: this one)")
     ap.add_argument("-n", type=int, default=200)
     ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--config", default="configs/default.yaml",
+                    help="config path relative to each tree, or 'builtin' (default: configs/default.yaml)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         before = Path(tmp) / "before"
@@ -68,7 +75,7 @@ def main() -> None:
             runs: dict[str, list[dict]] = {"before": [], "after": []}
             for _ in range(args.rounds):
                 for name, tree in (("before", before), ("after", args.after)):
-                    runs[name].append(measure(tree, args.n))
+                    runs[name].append(measure(tree, args.n, args.config))
                     print(name, {k: round(v, 1) for k, v in runs[name][-1].items()}, flush=True)
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(before)],
@@ -80,7 +87,8 @@ def main() -> None:
     out = ROOT / "benchmarks" / "results"
     out.mkdir(parents=True, exist_ok=True)
     (out / "compare_revisions.json").write_text(json.dumps(
-        {"before": args.before, "after": str(args.after), "n": args.n, "runs": runs, "mean": mean}, indent=1))
+        {"before": args.before, "after": str(args.after), "config": args.config, "n": args.n, "runs": runs,
+         "mean": mean}, indent=1))
 
 
 if __name__ == "__main__":

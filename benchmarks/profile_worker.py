@@ -3,7 +3,10 @@ mix in one process (one torch thread, background cache warm), grouped by
 pipeline stage and by function. Prints tables and writes
 benchmarks/results/profile_worker.json; docs/profile.md is written from it.
 
-    python benchmarks/profile_worker.py [-n 300] [--top 25] [overrides ...]
+    python benchmarks/profile_worker.py [-n 300] [--top 25] [--config C] [overrides ...]
+
+``--config`` defaults to configs/default.yaml (the shipped default mix);
+``builtin`` takes the built-in defaults the paper presets start from.
 """
 from __future__ import annotations
 
@@ -34,10 +37,11 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("-n", type=int, default=300)
     ap.add_argument("--top", type=int, default=25)
+    ap.add_argument("--config", default=str(ROOT / "configs" / "default.yaml"))
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    ds = ThermalSynthDataset(load_config(None, args.overrides), num_samples=args.n, return_meta=True)
+    ds = ThermalSynthDataset(load_config(None if args.config == "builtin" else args.config, args.overrides), num_samples=args.n, return_meta=True)
     for i in range(5):
         ds.sample(10**6 + i)
     warm_backgrounds(ds)
@@ -82,7 +86,7 @@ def main() -> None:
     out = ROOT / "benchmarks" / "results"
     out.mkdir(parents=True, exist_ok=True)
     (out / "profile_worker.json").write_text(json.dumps(
-        {"meta": {"n": args.n, "overrides": args.overrides, "torch": torch.__version__},
+        {"meta": {"n": args.n, "config": args.config, "overrides": args.overrides, "torch": torch.__version__},
          "ms_per_clip": wall, "stage_ms_per_clip": stages, "by_self": by_self, "by_cumulative": by_cum}, indent=1))
 
 

@@ -764,7 +764,9 @@ def load_config(path: str | os.PathLike | None = None, overrides: Sequence[str] 
 
     ``path`` is a YAML file or the name of a shipped config (``"quick"``,
     ``"paper_alexnet"``, ...: :func:`shipped_configs`); ``None`` takes the
-    built-in defaults, which equal the shipped ``"default"``.
+    built-in defaults (the paper's recipe with part-based appearance, what
+    the ``paper_*`` presets start from; the shipped ``"default"`` adds the
+    real-footage stand-in on top of them).
 
     Raises:
         ConfigError: missing file or unknown name, invalid YAML, unknown key, wrong type or out-of-range value.
