@@ -11,9 +11,11 @@
 # is also scored on the synthetic test split composited onto the real LTD
 # frames of ../shared/data/ltd (eval.real_backgrounds; skipped with a warning
 # where that folder does not exist). What differs from the paper's protocol:
-# * the clip generator limits training, so each epoch of 10,000 fresh clips
-#   is streamed once and replayed three more times from memory (train.passes;
-#   640 MB of uint8 clips);
+# * the clip generator limits training, so each epoch's 10,000 fresh clips are
+#   trained on as they arrive and kept in memory (640 MB of uint8 clips), and
+#   while the next fresh batch is being made the step trains on batches
+#   replayed from that store (train.passes: auto, at most train.max_passes
+#   steps per fresh batch): the step never waits for the generator;
 # * a small batch-normalised CNN (thermalsynth_torch.models:small_cnn: seven
 #   conv layers, stride-2 first, global max + mean head) instead of AlexNet or
 #   ResNet-18, which at lr 1e-3..1e-2 were still at chance after 4,800 clips;
@@ -22,8 +24,7 @@
 #   against 90 % for SGD (lr 5e-3, momentum 0.9) in the same steps;
 # * float32: bfloat16 autocast (train.amp) was 1.5-1.8x faster on the earlier
 #   development CPU (with bfloat16 instructions) but is 1.5x slower than float32
-#   on the current one (AVX-512 without BF16), so it is off; four passes
-#   instead of six for the same reason.
+#   on the current one (AVX-512 without BF16), so it is off.
 # Results (synthetic and real-background) and run time: README, "Results".
 # benchmarks/detector_variants.py compares architectures on the same clips,
 # scored on the validation split.
@@ -35,7 +36,8 @@ train:
   weight_decay: 0.0001
   batch_size: 32
   epochs: 2
-  passes: 4
+  passes: auto
+  max_passes: 6
   val_size: 512
   test_size: 2000
   num_workers: 2
