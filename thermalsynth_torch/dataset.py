@@ -231,7 +231,7 @@ class ThermalSynthDataset(IterableDataset):
         """Sample ``index`` of this split (pure function of config, seed, split, index)."""
         st = self._worker()
         rng = np.random.default_rng(self.sample_seed(index))
-        clip, label, meta = render_sample(self.config, st, rng, seed=index)
+        clip, label, meta = render_sample(self.config, st, rng, seed=index, split_id=SPLITS[self.split])
         if not np.isfinite(clip).all():  # every stage checks its inputs: this is the last line of defence
             raise RuntimeError(f"sample {index} of split {self.split!r} (seed {self.sample_seed(index)}) holds "
                                "NaN or Inf; please report it with the config")

@@ -182,6 +182,21 @@ _BONE_PARTS: tuple[tuple[str, str], ...] = (
 )
 
 _REST_CACHE_SIZE = 32
+"""Rest bodies kept per LOD by default (least recently used dropped first)."""
+
+_rest_cache_size = _REST_CACHE_SIZE
+
+
+def reserve_rest_cache(n: int) -> int:
+    """Keep at least ``n`` rest bodies per LOD in this process (never shrinks;
+    ~0.2 MB each on the full mesh). A pool of phenotypes reused over many
+    clips (:mod:`~thermalsynth_torch.body_pool`) asks for room for all of its
+    bodies so that they are built once. Returns the size now in force."""
+    global _rest_cache_size
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"rest cache size must be a positive integer, got {n!r}")
+    _rest_cache_size = max(_rest_cache_size, int(n))
+    return _rest_cache_size
 
 
 # --------------------------------------------------------------------------- phenotypes
@@ -419,7 +434,7 @@ class _LodModel:
         rest = self._build_rest(phenotype)
         with self._lock:
             self._rest_cache[key] = rest
-            while len(self._rest_cache) > _REST_CACHE_SIZE:
+            while len(self._rest_cache) > _rest_cache_size:
                 self._rest_cache.popitem(last=False)
         return rest
 
@@ -669,6 +684,6 @@ class BodyModel:
 __all__ = [
     "AGE_GROUPS", "ARM_HANG_DEG", "BodyMesh", "BodyModel", "ELBOW_REST_DEG", "JOINTS",
     "JOINT_BONES", "LOD_LEVELS", "LOD_THRESHOLDS_PX", "PARTS", "PHENOTYPE_FIELDS", "Phenotype",
-    "Pose", "age_to_years", "choose_lod", "elbow_bend", "hip_flex", "knee_bend", "pose_array",
+    "Pose", "age_to_years", "choose_lod", "reserve_rest_cache", "elbow_bend", "hip_flex", "knee_bend", "pose_array",
     "sample_phenotype", "shoulder_abduct", "shoulder_flex", "spine_bend", "years_to_age",
 ]

@@ -37,7 +37,7 @@ def _full_frames(ds, index: int):
 
     st = ds._worker()
     rng = np.random.default_rng(ds.sample_seed(index))
-    return render_sample(ds.config, st, rng, seed=index, keep_full=True)
+    return render_sample(ds.config, st, rng, seed=index, keep_full=True, split_id=ds.sample_seed(index)[1])
 
 
 def _label_text(meta: SampleMeta) -> str:

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from .backgrounds.base import BackgroundClip
+from .body_pool import draw_slot
 from .camera import PinholeCamera, projected_box
 from .config import Config
 from .crowd import (
@@ -321,17 +322,31 @@ def person_layers(cfg: Config, st: WorkerState, person: Person, occlusion: np.nd
     return PersonLayers(albedo, part, mask, box, albedo_parts)
 
 
-def draw_bystanders(cfg: Config, st: WorkerState, rng: np.random.Generator) -> list[Person]:
+def draw_phenotype(cfg: Config, st: WorkerState, rng: np.random.Generator, index: int = 0,
+                   split_id: int = 0) -> Phenotype:
+    """A person's body: a fresh :func:`~thermalsynth_torch.people.sample_phenotype`
+    from ``rng``, or with ``people.body_pool`` > 0 one draw of a slot of the
+    pool generation of sample ``index`` of split ``split_id``
+    (:mod:`~thermalsynth_torch.body_pool`)."""
+    if cfg.people.body_pool <= 0:
+        return sample_phenotype(rng)
+    pool = st.pool(cfg)
+    return pool.phenotype(split_id, index, draw_slot(rng, pool.size))
+
+
+def draw_bystanders(cfg: Config, st: WorkerState, rng: np.random.Generator, index: int = 0,
+                    split_id: int = 0) -> list[Person]:
     """Other people on the quay (``people.bystander_ratio`` of the clips with a
     person; 1..``people.max_bystanders`` of ``motion.no_fall_kinds``), posed;
-    no draw when the ratio is 0."""
+    no draw when the ratio is 0. Bodies by :func:`draw_phenotype` (sample
+    ``index`` of split ``split_id``)."""
     pc, mc = cfg.people, cfg.motion
     if pc.bystander_ratio <= 0 or not mc.no_fall_kinds or rng.uniform() >= pc.bystander_ratio:
         return []
     out = []
     for _ in range(int(rng.integers(1, pc.max_bystanders + 1))):
         kind = str(rng.choice(mc.no_fall_kinds))
-        phen = sample_phenotype(rng)
+        phen = draw_phenotype(cfg, st, rng, index, split_id)
         out.append(pose_person(cfg, st, kind, phen, draw_motion(cfg, rng, kind, phen)))
     return out
 
@@ -634,10 +649,14 @@ def _mask_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
     return int(nz[0].min()), int(nz[0].max()) + 1, int(nz[1].min()), int(nz[1].max()) + 1
 
 
-def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: int, keep_full: bool = False):
+def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: int, keep_full: bool = False,
+                  split_id: int = 0):
     """One clip: ``(clip float32 (T, H_out, W_out) in [0, 1], label, meta)``
     with ``meta`` a :class:`SampleMeta`; with ``keep_full`` also the full
-    composite frames (T, H, W), 8-bit levels.
+    composite frames (T, H, W), 8-bit levels. ``seed``: the sample's index
+    (>= 0; the dataset passes it), which seeds the post-processing and, with
+    ``people.body_pool``, picks the body pool's generation; ``split_id``: the
+    split (``dataset.SPLITS``) whose pool the bodies come from.
 
     Label rule: 1 when the person's centre of mass has left the quay in some
     frame (:func:`~thermalsynth_torch.motion.has_left_quay`: beyond the edge
@@ -673,7 +692,7 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
             person, layers = None, None
             break
         if phen is None:
-            phen = sample_phenotype(rng)
+            phen = draw_phenotype(cfg, st, rng, seed, split_id)
         motion = draw_motion(cfg, rng, kind, phen)
         if want_fall and tries < cfg.dataset.max_resample and (
                 not has_left_quay(motion) or stick_figure_submerged(motion, cfg.scene.drop_m)):
@@ -698,7 +717,7 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
                 f"no visible fall after {tries} draws (dataset.max_resample): check warp.polygon against "
                 "scene.quay_y_range and the camera"
             )
-    crowd = [] if person is None else [person, *draw_bystanders(cfg, st, rng)]
+    crowd = [] if person is None else [person, *draw_bystanders(cfg, st, rng, seed, split_id)]
     drawn = crowd_layers(cfg, st, crowd, layers, occlusion, rng) if len(crowd) > 1 else layers
     mask = layers.mask if layers is not None else np.zeros((t, h, w), np.float32)
     t_wets = [wet_times(p.motion) for p in crowd]

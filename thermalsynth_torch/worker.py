@@ -15,6 +15,7 @@ import numpy as np
 
 from .backgrounds import make_background_source
 from .backgrounds.base import BackgroundClip, BackgroundSource
+from .body_pool import BodyPool
 from .config import Config
 from .people import BodyModel
 from .postprocess import ForegroundPipeline, composite_mode
@@ -40,7 +41,9 @@ class WorkerState:
     ``occluders``: the scene's occluders as render meshes; ``bg_cache``:
     background index -> clip, least recently used first (at most
     ``dataset.background_cache`` entries); ``pid``: the process that built
-    it (a forked child must build its own).
+    it (a forked child must build its own); ``body_pool``: the shared
+    phenotypes of ``people.body_pool`` (None when that is 0; made on first
+    use by :meth:`pool` otherwise).
     """
 
     scene: HarbourScene
@@ -52,6 +55,15 @@ class WorkerState:
     occluders: list[RenderMesh]
     bg_cache: collections.OrderedDict[int, BackgroundClip]
     pid: int
+    body_pool: BodyPool | None = None
+
+    def pool(self, cfg: Config) -> BodyPool:
+        """The worker's :class:`~thermalsynth_torch.body_pool.BodyPool` for ``cfg`` (made or remade when
+        ``people.body_pool``, ``people.body_pool_refresh`` or ``seed`` differ from the one held)."""
+        pc, pool = cfg.people, self.body_pool
+        if pool is None or (pool.size, pool.refresh, pool.seed) != (pc.body_pool, pc.body_pool_refresh, cfg.seed):
+            pool = self.body_pool = BodyPool(pc.body_pool, pc.body_pool_refresh, cfg.seed, self.body)
+        return pool
 
     @classmethod
     def from_config(cls, cfg: Config) -> WorkerState:

@@ -38,7 +38,7 @@ def _fall_clip(config: str, index: int, split: str = "val") -> tuple[np.ndarray,
     ds = ThermalSynthDataset(cfg, split=split, num_samples=index + 1)
     st = ds._worker()
     clip, _, _, full = render_sample(cfg, st, np.random.default_rng(ds.sample_seed(index)), seed=index,
-                                     keep_full=True)
+                                     keep_full=True, split_id=ds.sample_seed(index)[1])
     return full, clip
 
 
