@@ -668,10 +668,29 @@ def part_coverage(uv: np.ndarray, frame_size: tuple[int, int]) -> tuple[tuple[sl
     off = (np.arange(s) + 0.5) / s - 0.5
     xs = (np.arange(x0, x1)[:, None] + off[None, :]).ravel()
     ys = (np.arange(y0, y1)[:, None] + off[None, :]).ravel()
-    inside = np.ones((len(ys), len(xs)), bool)
+    # A convex hull cuts each sample row in one interval [lo, hi]: each edge's
+    # half-plane ex (y - ay) - ey (x - ax) >= 0 bounds x from one side (ey != 0)
+    # or holds for the whole row or none of it (ey == 0). Two comparisons per
+    # sample instead of one per edge.
+    lo = np.full(len(ys), -np.inf)
+    hi = np.full(len(ys), np.inf)
     for (ax, ay), (ex, ey) in zip(p, e, strict=True):
-        inside &= (ex * (ys[:, None] - ay) - ey * (xs[None, :] - ax)) >= 0.0
-    cov = inside.reshape(y1 - y0, s, x1 - x0, s).mean(axis=(1, 3), dtype=np.float64).astype(np.float32)
+        if ey == 0.0:
+            hi[ex * (ys - ay) < 0.0] = -np.inf
+            continue
+        bound = ax + ex * (ys - ay) / ey
+        if ey > 0.0:
+            np.minimum(hi, bound, out=hi)
+        else:
+            np.maximum(lo, bound, out=lo)
+    # xs rises along the row, so the samples inside row i are xs[first[i]:stop[i]]; count
+    # them per pixel column (s samples each) without the (rows x samples) boolean array.
+    first = np.searchsorted(xs, lo, side="left")
+    stop = np.maximum(np.searchsorted(xs, hi, side="right"), first)
+    col = np.arange(x1 - x0) * s
+    per_row = np.clip(np.minimum(stop[:, None], col + s) - np.maximum(first[:, None], col), 0, s)
+    counts = per_row.reshape(y1 - y0, s, x1 - x0).sum(axis=1)
+    cov = (counts / float(s * s)).astype(np.float32)
     if not cov.any():
         return None
     return (slice(y0, y1), slice(x0, x1)), cov
