@@ -37,7 +37,7 @@ train:
   batch_size: 32
   epochs: 2
   passes: auto
-  max_passes: 6
+  max_passes: 8
   val_size: 512
   test_size: 2000
   num_workers: 2
