@@ -443,3 +443,21 @@ def test_projected_box_contains_every_rendered_pixel():
         inside = np.zeros(FRAME, bool)
         inside[box.slices()] = True
         assert not (drawn & ~inside).any(), (trial, box)
+
+
+def test_a_process_that_rendered_first_can_still_load_the_body_model():
+    # triton (pulled in by anny through torch._dynamo) bundles its own LLVM and segfaulted when loaded
+    # after Mesa's llvmpipe; the renderer loads it before its first context.
+    code = ("import os; os.environ['PYOPENGL_PLATFORM'] = 'egl'; import numpy as np\n"
+            "from thermalsynth_torch.camera import PinholeCamera\n"
+            "from thermalsynth_torch.render import RenderMesh, render_layers\n"
+            "cam = PinholeCamera(384, 288, 500.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))\n"
+            "tri = RenderMesh(np.array([[-1, -1, 5], [1, -1, 5], [0, 1, 5]], np.float32), np.array([[0, 1, 2]]),\n"
+            "                 np.ones((1, 3), np.float32), np.zeros(1, np.int16))\n"
+            "print('mask', int(render_layers(cam, [tri]).mask.sum()))\n"
+            "import anny\n"
+            "print('anny ok')\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                       cwd=str(Path(__file__).resolve().parents[1]))
+    assert r.returncode == 0, (r.returncode, r.stderr[-2000:])
+    assert "anny ok" in r.stdout and int(r.stdout.split("mask ")[1].split()[0]) > 0

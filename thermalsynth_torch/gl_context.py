@@ -73,10 +73,27 @@ def _import_pyrender():
     other OpenGL import in the process; it is only called when a context is made.
     """
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    _load_triton_first()
     import pyrender
     from OpenGL import GL
 
     return pyrender, GL
+
+
+@functools.cache
+def _load_triton_first() -> None:
+    """Load triton (if installed) before the first GL context. Its library
+    bundles an LLVM of its own; loaded after Mesa's llvmpipe has brought in
+    the system's LLVM, it crashes the process (a segfault in libtriton.so,
+    Mesa 22.3 / LLVM 15). anny pulls it in through torch._dynamo, so a
+    process that rendered before its first body (a user's script, a forked
+    worker of a parent that rendered) would die there."""
+    try:
+        from torch.utils._triton import has_triton_package
+
+        has_triton_package()
+    except Exception:  # no triton, or a torch without the helper: nothing to order
+        pass
 
 
 @functools.cache
