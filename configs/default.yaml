@@ -94,6 +94,8 @@ people:
   max_bystanders: 3
   reflections: true
   water_reflectance: [0.05, 0.25]
+  body_pool: 128            # phenotypes shared per generation of clips: a rest body is built once per
+  body_pool_refresh: 2000   # generation, not per person (benchmarks/body_pool.py: ~0.8x the time per clip)
 motion:
   frame_interval_s: 0.04
   fall_ratio: 0.5
@@ -124,7 +126,8 @@ train:
   optimizer: sgd
   lr_schedule: constant
   warmup_fraction: 0.15
-  passes: 1
+  passes: 1                 # or auto: replay from memory while the generator works (trainer.py)
+  max_passes: 8
   lr: 0.001
   momentum: 0.9
   weight_decay: 0.0

@@ -63,6 +63,7 @@ people:
   mannequin_ratio: 0.15
   bystander_ratio: 0.2
   reflections: true
+  body_pool: 128
 motion:
   after_entry_weight: 0.4
 sensor:

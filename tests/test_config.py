@@ -18,6 +18,7 @@ DEFAULT_YAML_CHANGES = {
     ("people", "mannequin_ratio"): 0.15,
     ("people", "bystander_ratio"): 0.2,
     ("people", "reflections"): True,
+    ("people", "body_pool"): 128,
     ("motion", "after_entry_weight"): 0.4,
     ("sensor", "enabled"): True,
     ("distractors", "gull_probability"): 0.15,
