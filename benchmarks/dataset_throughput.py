@@ -5,7 +5,10 @@ with on-the-fly data against the same loop fed from memory, and worker memory.
 Prints tables and writes benchmarks/results/dataset_throughput.json.
 
     python benchmarks/dataset_throughput.py [-n 320] [--workers 0 1 2] [--long 10000]
-                                            [--models small_cnn alexnet resnet18] [--steps 30]
+                                            [--models small_cnn alexnet resnet18] [--steps 30] [--config C]
+
+``--config``: configs/default.yaml (the shipped default mix) unless given;
+``builtin`` for the built-in defaults the paper presets start from.
 
 * inline: one process, no DataLoader; ``motion.fall_ratio`` = 1, = 0 and the
   default mix; clips/s and each stage's median ms (the sample's ``timings_ms``);
@@ -63,13 +66,17 @@ def warm_backgrounds(ds: ThermalSynthDataset) -> float:
     return time.perf_counter() - t0
 
 
+CONFIG: str | None = None
+"""The config every measurement loads (``--config``; None: the built-in defaults)."""
+
+
 def _worker_init(_: int) -> None:
     torch.set_num_threads(1)
     warm_backgrounds(torch.utils.data.get_worker_info().dataset)
 
 
 def run_inline(overrides: list[str], n: int) -> dict:
-    ds = ThermalSynthDataset(load_config(None, overrides), num_samples=n, return_meta=True)
+    ds = ThermalSynthDataset(load_config(CONFIG, overrides), num_samples=n, return_meta=True)
     for i in range(5):  # model build, GL context
         ds.sample(10**6 + i)
     cold = warm_backgrounds(ds)
@@ -90,7 +97,7 @@ def run_inline(overrides: list[str], n: int) -> dict:
 
 
 def run_loader(overrides: list[str], workers: int, n: int) -> dict:
-    ds = ThermalSynthDataset(load_config(None, overrides), num_samples=n + BATCH * max(workers, 1), block=BATCH)
+    ds = ThermalSynthDataset(load_config(CONFIG, overrides), num_samples=n + BATCH * max(workers, 1), block=BATCH)
     if workers == 0:
         warm_backgrounds(ds)
     dl = torch.utils.data.DataLoader(ds, batch_size=BATCH, num_workers=workers,
@@ -149,7 +156,7 @@ def loader_batches(cfg, workers: int, n: int):
 
 
 def run_memory(n_long: int) -> dict:
-    ds = ThermalSynthDataset(load_config(), num_samples=n_long + 50)
+    ds = ThermalSynthDataset(load_config(CONFIG), num_samples=n_long + 50)
     for i in range(50):
         ds.sample(i)
     before = rss_mib()
@@ -167,10 +174,13 @@ def main() -> None:
     ap.add_argument("--models", nargs="*", default=list(MODEL_PATHS), choices=list(MODEL_PATHS))
     ap.add_argument("--steps", type=int, default=30, help="training steps per trainer measurement")
     ap.add_argument("--long", type=int, default=0, help="clips for the memory run (0: skip)")
+    ap.add_argument("--config", default=str(ROOT / "configs" / "default.yaml"))
     args = ap.parse_args()
+    global CONFIG
+    CONFIG = None if args.config == "builtin" else args.config
     threads = torch.get_num_threads()
-    cfg = load_config()
-    res: dict = {"meta": {"torch": torch.__version__, "cpu_count": os.cpu_count(), "n": args.n,
+    cfg = load_config(CONFIG)
+    res: dict = {"meta": {"torch": torch.__version__, "cpu_count": os.cpu_count(), "n": args.n, "config": args.config,
                           "trainer_threads": threads, "batch": BATCH}}
 
     torch.set_num_threads(1)  # the generator: one core per worker, as in the DataLoader

@@ -41,7 +41,8 @@ def main() -> None:
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    ds = ThermalSynthDataset(load_config(None if args.config == "builtin" else args.config, args.overrides), num_samples=args.n, return_meta=True)
+    cfg = load_config(None if args.config == "builtin" else args.config, args.overrides)
+    ds = ThermalSynthDataset(cfg, num_samples=args.n, return_meta=True)
     for i in range(5):
         ds.sample(10**6 + i)
     warm_backgrounds(ds)
