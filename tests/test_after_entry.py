@@ -18,6 +18,7 @@ from thermalsynth_torch.motion import (
     MotionParams,
     com_world,
     has_left_quay,
+    rewindow,
     sample_motion,
     with_after_entry,
 )
@@ -116,6 +117,44 @@ def test_dataset_after_entry_clips_are_visible_falls():
         first = -meta["events"]["t_com_entry"]  # seconds from the entry to the first frame
         assert first >= MotionParams.AFTER_ENTRY_MIN_S - 1e-9
         assert first + (cfg.clip.n_frames - 1) * dt <= hi + 1e-9
+
+
+def test_rewindow_keeps_the_fall_and_moves_the_frames_within_the_after_entry_window():
+    p = dataclasses.replace(AFTER, after_entry_s=(1.0, 4.0))
+    rng = np.random.default_rng(11)
+    for kind in FALL_KINDS:
+        m = sample_motion(kind, rng, p, 3)
+        entry = m.times_s[0] - m.events["t_com_entry"]  # motion time of the first frame, from the entry
+        starts = set()
+        for _ in range(4):
+            w = rewindow(m, rng, p)
+            assert w.source is m.source and w.kind == m.kind and w.info == m.info and w.phase == "after_entry"
+            since = w.times_s - w.events["t_com_entry"]
+            assert since.min() >= p.AFTER_ENTRY_MIN_S - 1e-9 and since.max() <= 4.0 + 1e-9
+            assert np.allclose(np.diff(w.times_s), m.frame_interval_s)
+            # the same fall: the state at a frame's motion time is the source's state there
+            t_abs = w.source.events["t_com_entry"] + since[1]
+            r, o, _ = w.source.state(float(t_abs))
+            assert np.allclose(w.body_to_world[1][:3, :3], r) and np.allclose(w.body_to_world[1][:3, 3], o)
+            starts.add(round(float(since[0]), 6))
+        assert len(starts | {round(float(entry), 6)}) > 1  # the frames moved
+    with pytest.raises(ValueError, match="rewindow"):
+        rewindow(sample_motion("walk", rng, p, 3), rng, p)
+
+
+def test_after_entry_windows_keep_clips_visible_falls_and_reproducible():
+    over = ["motion.after_entry_weight=1.0", "motion.fall_ratio=1.0", "background.n_clips=2",
+            "dataset.after_entry_windows=4"]
+    cfg = load_config(None, over)
+    a = ThermalSynthDataset(cfg, split="train", return_meta=True)
+    b = ThermalSynthDataset(cfg, split="train", return_meta=True)
+    for i in (0, 1, 2):
+        clip, label, meta = a.sample(i)
+        again, _, meta_b = b.sample(i)
+        assert int(label) == 1 and meta["visible_px"] >= cfg.dataset.min_visible_px
+        assert np.array_equal(clip.numpy(), again.numpy()) and meta["tries"] == meta_b["tries"]
+        first = -meta["events"]["t_com_entry"]
+        assert MotionParams.AFTER_ENTRY_MIN_S - 1e-9 <= first <= cfg.motion.after_entry_s[1]
 
 
 # --------------------------------------------------------------------------- published intervals

@@ -300,6 +300,10 @@ class DatasetConfig:
 
     min_visible_px: int = _f(12, ge=1, doc="warped water-region pixels of the person for a visible fall")
     max_resample: int = _f(20, ge=1, le=1000, doc="tries to draw a fall that is visible before giving up")
+    after_entry_windows: int = _f(1, ge=1, le=100,
+                                  doc="frame windows of one after-entry fall tried (each a try of max_resample) "
+                                      "before a new fall is drawn when the body is not visible enough; 1: "
+                                      "every try a new fall")
     background_cache: int = _f(256, ge=0, le=100000,
                                doc="background clips kept per worker (LRU; 256 procedural clips ~ 85 MB)")
     epoch_size: int = _f(138000, ge=1, doc="samples per epoch (paper: 69,000 per class)")

@@ -42,6 +42,7 @@ from .motion import (
     keypoints_world,
     pose_to_array,
     rest_pose,
+    rewindow,
     sample_motion,
 )
 from .motion.pose import blend
@@ -162,11 +163,15 @@ def water_box(scene: HarbourScene) -> Box:
 FALL_PHASE_WEIGHTS = (0.0, 0.5, 0.3)
 
 
+def motion_params(cfg: Config) -> MotionParams:
+    """The dataset's :class:`~thermalsynth_torch.motion.MotionParams` (fall phases :data:`FALL_PHASE_WEIGHTS`)."""
+    # from_config adds the after_entry weight (motion.after_entry_weight) to these three
+    return MotionParams.from_config(cfg.motion, cfg.scene, fall_phase_weights=FALL_PHASE_WEIGHTS)
+
+
 def draw_motion(cfg: Config, rng: np.random.Generator, kind: str, phen: Phenotype) -> MotionClip:
     """The motion of one person ``phen`` (cheap: no skinning yet)."""
-    # from_config adds the after_entry weight (motion.after_entry_weight) to these three
-    params = MotionParams.from_config(cfg.motion, cfg.scene, fall_phase_weights=FALL_PHASE_WEIGHTS)
-    return sample_motion(kind, rng, params, cfg.clip.n_frames, phen.height_m)
+    return sample_motion(kind, rng, motion_params(cfg), cfg.clip.n_frames, phen.height_m)
 
 
 SUBMERGED_MARGIN_M = 0.25
@@ -649,6 +654,21 @@ def _mask_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
     return int(nz[0].min()), int(nz[0].max()) + 1, int(nz[1].min()), int(nz[1].max()) + 1
 
 
+def _pose_and_render(cfg: Config, st: WorkerState, kind: str, phen: Phenotype, motion: MotionClip,
+                     articulation: float | None, occlusion: np.ndarray, rng: np.random.Generator, timer: _Timer):
+    """One try of the draw loop: the posed person, its geometry, its layers
+    (None off the water), the visible water pixels and the label."""
+    person = pose_person(cfg, st, kind, phen, motion, articulation)
+    geom = person_geometry(person)
+    timer.lap("motion_and_body")
+    layers = person_layers(cfg, st, person, occlusion, rng)
+    visible_px = 0 if layers is None else visible_water_px(layers, st, cfg)
+    if layers is not None:
+        timer.lap("render")
+    label = int(geom.left_quay and visible_px >= cfg.dataset.min_visible_px)
+    return person, geom, layers, visible_px, label
+
+
 def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: int, keep_full: bool = False,
                   split_id: int = 0):
     """One clip: ``(clip float32 (T, H_out, W_out) in [0, 1], label, meta)``
@@ -666,6 +686,9 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
     times, from the same generator. The first half of the rule needs only
     the motion, so a fall motion that fails it is redrawn before the body is
     skinned and rendered.
+    With ``dataset.after_entry_windows`` > 1 an after-entry fall that is not
+    visible enough first tries other frame windows of the same fall
+    (:func:`~thermalsynth_torch.motion.rewindow`), each a try.
     """
     timer = _Timer()
     mc = cfg.motion
@@ -701,14 +724,21 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
             # to blame) before paying for skinning and rendering.
             timer.lap("motion_and_body")
             continue
-        person = pose_person(cfg, st, kind, phen, motion, articulation)
-        geom = person_geometry(person)
-        timer.lap("motion_and_body")
-        layers = person_layers(cfg, st, person, occlusion, rng)
-        visible_px = 0 if layers is None else visible_water_px(layers, st, cfg)
-        if layers is not None:
-            timer.lap("render")
-        label = int(geom.left_quay and visible_px >= cfg.dataset.min_visible_px)
+        person, geom, layers, visible_px, label = _pose_and_render(cfg, st, kind, phen, motion, articulation,
+                                                                   occlusion, rng, timer)
+        windows = 1
+        while (want_fall and label == 0 and motion.phase == "after_entry"
+               and windows < cfg.dataset.after_entry_windows and tries < cfg.dataset.max_resample):
+            # Seconds after entry most frame windows show nothing of the body (under the surface, behind the
+            # quay edge): other frames of the same fall first, before paying for a whole new fall.
+            windows += 1
+            tries += 1
+            motion = rewindow(motion, rng, motion_params(cfg))
+            if not has_left_quay(motion) or stick_figure_submerged(motion, cfg.scene.drop_m):
+                timer.lap("motion_and_body")
+                continue
+            person, geom, layers, visible_px, label = _pose_and_render(cfg, st, kind, phen, motion, articulation,
+                                                                       occlusion, rng, timer)
         if not want_fall or label == 1:
             break
         phen = None  # too small or hidden to see: the next try draws another body too

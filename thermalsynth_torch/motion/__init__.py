@@ -215,13 +215,31 @@ def sample_motion(kind: str, rng: np.random.Generator, params: MotionParams | No
             phase = FALL_PHASES[int(rng.choice(len(FALL_PHASES), p=w / w.sum()))]
         used_phase = phase
         t0 = _window_start(rng, p, motion.events, phase, n_frames, dt)
+    return _frames_of(motion, kind, t0, n_frames, dt, h, p, used_phase)
+
+
+def _frames_of(motion: Motion, kind: str, t0: float, n_frames: int, dt: float, h: float, p: MotionParams,
+               phase: str | None) -> MotionClip:
+    """The clip of ``motion`` whose first frame is at motion time ``t0``."""
     times = t0 + dt * np.arange(n_frames)
     mats, poses = motion.states(times)
     events = {k: float(v - t0) for k, v in motion.events.items()}
     return MotionClip(kind=kind, times_s=times - t0, body_to_world=mats, poses=[array_to_pose(q) for q in poses],
                       events=events, body_height_m=h, frame_interval_s=dt, drop_m=float(p.drop_m),
-                      wall_batter_m=float(p.wall_batter_m), phase=used_phase,
-                      person_present=motion.person_present, info=dict(motion.info))
+                      wall_batter_m=float(p.wall_batter_m), phase=phase,
+                      person_present=motion.person_present, info=dict(motion.info), source=motion)
+
+
+def rewindow(clip: MotionClip, rng: np.random.Generator, params: MotionParams) -> MotionClip:
+    """Other frames of the same fall: a new first frame drawn from ``rng`` in
+    the clip's phase (as :func:`sample_motion` places it; the after-entry
+    duration drawn anew), the body, its path and its frame interval kept."""
+    if clip.source is None or clip.phase is None:
+        raise ValueError(f"rewindow: a fall clip made by sample_motion is needed, got kind {clip.kind!r} "
+                         f"phase {clip.phase!r}")
+    n, dt = clip.n_frames, clip.frame_interval_s
+    t0 = _window_start(rng, params, clip.source.events, clip.phase, n, dt)
+    return _frames_of(clip.source, clip.kind, t0, n, dt, clip.body_height_m, params, clip.phase)
 
 
 def draw_kind(rng: np.random.Generator, want_fall: bool, fall_kinds: Sequence[str], no_fall_kinds: Sequence[str],
@@ -254,7 +272,7 @@ __all__ = [
     "Motion", "MotionClip", "MotionParams", "NO_FALL_KINDS", "Pose", "SEGMENT_FRACTIONS",
     "SIT_EDGE_HANGING_KEYPOINTS", "ankle_flex", "array_to_pose", "com_world", "compose", "draw_kind", "elbow_bend",
     "has_left_quay", "hip_abduct", "hip_flex", "keypoints_world", "knee_bend", "matrix_to_rotvec", "min_body_z",
-    "off_quay", "pose_to_array", "quay_penetration", "rest_pose", "rotvec_to_matrix", "sample_motion",
+    "off_quay", "pose_to_array", "quay_penetration", "rest_pose", "rewindow", "rotvec_to_matrix", "sample_motion",
     "shoulder_abduct", "shoulder_flex", "spine_bend", "spine_side_bend", "spine_twist", "stick_figure",
     "with_after_entry", "yaw_facing",
 ]

@@ -295,7 +295,9 @@ class MotionClip:
     ballistic flight). ``phase`` is the fall phase the frames were placed in
     (None for other kinds). ``person_present`` is False for ``empty``.
     ``info`` holds the sampled scalars (speed, yaw, variant, ...). The
-    motion's intended label is ``MOTION_LABELS[kind]``.
+    motion's intended label is ``MOTION_LABELS[kind]``. ``source`` is the
+    :class:`Motion` the frames were taken from (for
+    :func:`~thermalsynth_torch.motion.rewindow`; not compared).
     """
 
     kind: str
@@ -310,6 +312,7 @@ class MotionClip:
     phase: str | None = None
     person_present: bool = True
     info: dict[str, float | str] = dataclasses.field(default_factory=dict)
+    source: Motion | None = dataclasses.field(default=None, repr=False, compare=False)
 
     @property
     def n_frames(self) -> int:
