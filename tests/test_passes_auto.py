@@ -146,3 +146,31 @@ def test_auto_resumes_mid_epoch_with_the_fresh_clips_it_had_not_trained_on(tmp_p
     assert [i for s in fresh_a + fresh_b for i in s["indices"]] == list(range(64))
     for s in replayed_b:
         assert set(s["indices"]) <= set(range(s["fresh"] * 16))
+
+
+def test_auto_under_ddp_keeps_the_ranks_in_step(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    repo, tests = Path(__file__).resolve().parents[1], Path(__file__).resolve().parent
+    out, dbg = tmp_path / "ddp", tmp_path / "dbg"
+    env = {**os.environ, DEBUG_ENV: str(dbg), "PYTHONPATH": os.pathsep.join([str(tests), str(repo)]),
+           "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+           str(repo / "train.py"), *tiny(out, "dataset.epoch_size=64", "train.batch_size=8", "train.epochs=1",
+                                         "train.num_workers=1", "train.passes=auto", "train.max_passes=3",
+                                         "eval.batch_size=8")]
+    r = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    ranks = [debug_record(dbg, k)["train"] for k in (0, 1)]
+    # one all-reduce per step decides fresh or replayed: both ranks take the same steps
+    assert [(s["fresh"], s["replayed"]) for s in ranks[0]] == [(s["fresh"], s["replayed"]) for s in ranks[1]]
+    fresh = []
+    for steps in ranks:
+        f, replayed = _fresh_and_replayed(steps)
+        assert len(f) == 4  # 64 clips over 2 ranks of batch 8
+        fresh.append([i for s in f for i in s["indices"]])
+        for s in replayed:
+            assert set(s["indices"]) <= set(fresh[-1])
+    assert sorted(fresh[0] + fresh[1]) == list(range(64)) and not set(fresh[0]) & set(fresh[1])
