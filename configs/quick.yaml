@@ -1,4 +1,4 @@
-# Quick CPU run: 52 minutes on this session's 2-core CPU (about ten on a faster
+# Quick CPU run: 54 minutes on this session's 2-core CPU (about ten on a faster
 # one with the earlier, simpler generator), clip generation included, then the
 # best model is scored on 2,000 clips of the synthetic test split.
 #   time python train.py --config configs/quick.yaml      (writes runs/quick/)
