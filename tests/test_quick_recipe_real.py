@@ -16,8 +16,8 @@ from conftest import REPO
 LTD = REPO.parent / "shared" / "data" / "ltd"
 CHECKPOINT = REPO / "runs" / "quick" / "best.pt"
 N_CLIPS = 96
-# Measured on 1,000 test clips (97 empty, distractors included): still 1.0 %, shaken 2.1 % (the previous
-# recipe: 0 % and 5.2 %).
+# Measured on 1,000 test clips (97 empty, distractors included): still 2.1 %, shaken 1.0 % (passes: auto;
+# with 4 fixed passes 1.0 % and 2.1 %; the recipe before the stand-in: 0 % and 5.2 %).
 MAX_FALSE_ALARM_RATE = {"still": 0.05, "shaken": 0.15}
 
 
