@@ -65,10 +65,11 @@ def test_bystanders_keep_the_label_and_kind():
 
 
 def test_reflections_lie_on_the_water():
-    on = load_config("default", BASE + ["people.reflections=true", "motion.fall_ratio=0.0", "motion.empty_ratio=0.0",
-                                        "motion.no_fall_kinds=[sit_edge]"])
-    off = load_config("default", BASE + ["motion.fall_ratio=0.0", "motion.empty_ratio=0.0",
-                                         "motion.no_fall_kinds=[sit_edge]"])
+    # fresh bodies (no body pool): the clips the bound below was counted on; the pool draws other people
+    sitting = ["motion.fall_ratio=0.0", "motion.empty_ratio=0.0", "motion.no_fall_kinds=[sit_edge]",
+               "people.body_pool=0"]
+    on = load_config("default", BASE + ["people.reflections=true", *sitting])
+    off = load_config("default", BASE + sitting)
     st_on, st_off = WorkerState.from_config(on), WorkerState.from_config(off)
     water = water_pixels(st_on)
     changed = 0
@@ -81,4 +82,4 @@ def test_reflections_lie_on_the_water():
         changed += int(diff.any())
     # Legs hanging over the water show mirrored in it. (Of a person standing on the
     # quay the camera, on the same side, sees no reflection: the quay wall hides it.)
-    assert changed >= 3
+    assert changed >= 3, changed
