@@ -189,6 +189,13 @@ def stick_figure_submerged(motion: MotionClip, drop_m: float) -> bool:
     return bool(keypoints_world(motion)[:, :, 2].max() < -drop_m - SUBMERGED_MARGIN_M)
 
 
+def fall_unseen(motion: MotionClip, drop_m: float) -> bool:
+    """True when a fall motion has nothing the label could count: its centre
+    of mass never leaves the quay, or the body is under the surface in every
+    frame (:func:`stick_figure_submerged`); decided before any skinning."""
+    return not has_left_quay(motion) or stick_figure_submerged(motion, drop_m)
+
+
 def mannequin_poses(motion: MotionClip, articulation: float) -> list[dict]:
     """A mannequin's poses: each joint a fraction ``articulation`` in [0, 1] of
     the way from the rest pose (0: rigid, the same rest pose in every frame)
@@ -717,8 +724,7 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
         if phen is None:
             phen = draw_phenotype(cfg, st, rng, seed, split_id)
         motion = draw_motion(cfg, rng, kind, phen)
-        if want_fall and tries < cfg.dataset.max_resample and (
-                not has_left_quay(motion) or stick_figure_submerged(motion, cfg.scene.drop_m)):
+        if want_fall and tries < cfg.dataset.max_resample and fall_unseen(motion, cfg.scene.drop_m):
             # Nothing of a fall to see (it never leaves the quay, or is under
             # the surface in every frame): redraw the motion (the body is not
             # to blame) before paying for skinning and rendering.
@@ -734,7 +740,7 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
             windows += 1
             tries += 1
             motion = rewindow(motion, rng, motion_params(cfg))
-            if not has_left_quay(motion) or stick_figure_submerged(motion, cfg.scene.drop_m):
+            if fall_unseen(motion, cfg.scene.drop_m):
                 timer.lap("motion_and_body")
                 continue
             person, geom, layers, visible_px, label = _pose_and_render(cfg, st, kind, phen, motion, articulation,
