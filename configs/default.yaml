@@ -117,7 +117,7 @@ motion:
 dataset:
   min_visible_px: 12
   max_resample: 100         # after-entry falls are often too small or submerged to see: more redraws (about 8 per after-entry fall)
-  after_entry_windows: 1    # >1: other frame windows of an invisible after-entry fall first (0.72x its time at 4)
+  after_entry_windows: 4    # other frame windows of an invisible after-entry fall before a new fall (0.72x its time; 1: off)
   background_cache: 256
   epoch_size: 138000
 train:

@@ -68,8 +68,10 @@ def test_pool_off_draws_a_fresh_phenotype_and_builds_no_pool():
 
 def test_pool_keeps_two_generations_and_its_bodies_in_the_rest_cache(monkeypatch):
     size = 40  # more than the 32 rest bodies kept without a pool
-    pool = BodyPool(size, refresh=10, seed=0)
     body = people.BodyModel("notoes_collapse3pc")
+    assert body.rest_cache_size == 32
+    pool = BodyPool(size, refresh=10, seed=0, body=body)  # as the worker makes it: its own body model
+    assert body.rest_cache_size == size + size  # room for two generations
     builds = []
     original = people._LodModel._build_rest
     monkeypatch.setattr(people._LodModel, "_build_rest", lambda self, p: builds.append(p) or original(self, p))
@@ -83,6 +85,10 @@ def test_pool_keeps_two_generations_and_its_bodies_in_the_rest_cache(monkeypatch
     pool.phenotype(0, 5, 0)
     pool.phenotype(0, 15, 0)
     assert pool.generations() == [(0, 0), (0, 1)] and len(pool) == 2
+    for bad in (0, -3, 2.5, True):
+        with pytest.raises(ValueError, match="rest cache size must be a positive integer"):
+            body.reserve_rest_cache(bad)
+    assert body.reserve_rest_cache(8) == 2 * size  # never shrinks
 
 
 @pytest.mark.parametrize("override, field", [

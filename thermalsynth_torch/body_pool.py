@@ -4,7 +4,7 @@ Building a new body costs: anny's rest body of a phenotype (blend shapes and
 skeleton, ~13 ms per LOD) and the height measurement (~1-2 ms). With
 ``people.body_pool: P`` (> 0) a clip's people are taken from a pool of ``P``
 phenotypes instead of each drawing a fresh one, and the rest bodies stay in
-anny's cache (:func:`~thermalsynth_torch.people.reserve_rest_cache`), so a
+anny's cache (:meth:`~thermalsynth_torch.people.BodyModel.reserve_rest_cache`), so a
 body is built once per pool generation instead of once per person.
 
 Schedule. Sample ``index`` of split ``split_id`` belongs to pool generation
@@ -25,7 +25,7 @@ from collections import OrderedDict
 
 import numpy as np
 
-from .people import BodyModel, Phenotype, reserve_rest_cache, sample_phenotype
+from .people import BodyModel, Phenotype, sample_phenotype
 
 POOL_TAG = 0xB0D7
 """Constant in every slot's entropy: keeps the pool's generators apart from the samples' ``[seed, split, index]``."""
@@ -84,7 +84,7 @@ class BodyPool:
         self.measured = 0
         # (split_id, generation) -> {slot: measured phenotype}; least recently used first.
         self._generations: OrderedDict[tuple[int, int], dict[int, Phenotype]] = OrderedDict()
-        reserve_rest_cache(rest_cache_size(self.size))
+        self.body.reserve_rest_cache(rest_cache_size(self.size))
 
     def phenotype(self, split_id: int, index: int, slot: int) -> Phenotype:
         """Slot ``slot`` of the generation of sample ``index`` of split ``split_id`` (drawn on first use)."""

@@ -184,20 +184,6 @@ _BONE_PARTS: tuple[tuple[str, str], ...] = (
 _REST_CACHE_SIZE = 32
 """Rest bodies kept per LOD by default (least recently used dropped first)."""
 
-_rest_cache_size = _REST_CACHE_SIZE
-
-
-def reserve_rest_cache(n: int) -> int:
-    """Keep at least ``n`` rest bodies per LOD in this process (never shrinks;
-    ~0.2 MB each on the full mesh). A pool of phenotypes reused over many
-    clips (:mod:`~thermalsynth_torch.body_pool`) asks for room for all of its
-    bodies so that they are built once. Returns the size now in force."""
-    global _rest_cache_size
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"rest cache size must be a positive integer, got {n!r}")
-    _rest_cache_size = max(_rest_cache_size, int(n))
-    return _rest_cache_size
-
 
 # --------------------------------------------------------------------------- phenotypes
 
@@ -419,6 +405,7 @@ class _LodModel:
         self.vertex_part = _readonly(_vertex_parts(self.model))
         self.face_part = _readonly(_face_parts(self.faces, self.vertex_part))
         self._rest_cache: OrderedDict[tuple[float, ...], _RestBody] = OrderedDict()
+        self.rest_cache_size = _REST_CACHE_SIZE  # raised by BodyModel.reserve_rest_cache, never lowered
         self._blend_z: tuple[torch.Tensor, torch.Tensor] | None = None
         self._lock = threading.Lock()
 
@@ -434,7 +421,7 @@ class _LodModel:
         rest = self._build_rest(phenotype)
         with self._lock:
             self._rest_cache[key] = rest
-            while len(self._rest_cache) > _rest_cache_size:
+            while len(self._rest_cache) > self.rest_cache_size:
                 self._rest_cache.popitem(last=False)
         return rest
 
@@ -625,9 +612,23 @@ class BodyModel:
     def __init__(self, topology: str = "default", device: str = "cpu") -> None:
         self.topology = _check_lod(topology)
         self.device = str(torch.device(device))
+        self.rest_cache_size = _REST_CACHE_SIZE
 
     def _lod(self, lod: str | None) -> _LodModel:
-        return _lod_model(self.topology if lod is None else _check_lod(lod), self.device)
+        model = _lod_model(self.topology if lod is None else _check_lod(lod), self.device)
+        # the LOD models are shared by the BodyModels of a process: the largest reservation holds
+        model.rest_cache_size = max(model.rest_cache_size, self.rest_cache_size)
+        return model
+
+    def reserve_rest_cache(self, n: int) -> int:
+        """Keep at least ``n`` rest bodies per LOD (never shrinks; ~0.2 MB each
+        on the full mesh). A pool of phenotypes reused over many clips
+        (:mod:`~thermalsynth_torch.body_pool`) asks for room for all of its
+        bodies so that they are built once. Returns the size now in force."""
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"rest cache size must be a positive integer, got {n!r}")
+        self.rest_cache_size = max(self.rest_cache_size, int(n))
+        return self.rest_cache_size
 
     def posed_meshes(
         self, phenotype: Phenotype, poses: Sequence[Pose], lod: str | None = None
@@ -684,6 +685,6 @@ class BodyModel:
 __all__ = [
     "AGE_GROUPS", "ARM_HANG_DEG", "BodyMesh", "BodyModel", "ELBOW_REST_DEG", "JOINTS",
     "JOINT_BONES", "LOD_LEVELS", "LOD_THRESHOLDS_PX", "PARTS", "PHENOTYPE_FIELDS", "Phenotype",
-    "Pose", "age_to_years", "choose_lod", "reserve_rest_cache", "elbow_bend", "hip_flex", "knee_bend", "pose_array",
+    "Pose", "age_to_years", "choose_lod", "elbow_bend", "hip_flex", "knee_bend", "pose_array",
     "sample_phenotype", "shoulder_abduct", "shoulder_flex", "spine_bend", "years_to_age",
 ]

@@ -323,11 +323,6 @@ def _disc_box(scene, centre: np.ndarray, radius: float, frame_size) -> Box | Non
     return projected_box(scene.camera, pts, frame_size, margin=1)
 
 
-def _water_bbox(scene, frame_size) -> Box | None:
-    """Pixel box of the water polygon (a pixel centre inside it lies inside this box)."""
-    return polygon_box(scene.water_polygon, frame_size)
-
-
 def ripple_box(scene, entry_xy, t_since_entry_s, params: RippleParams, frame_size=None) -> Box | None:
     """Pixel box (frame coordinates) holding every non-zero pixel of :func:`entry_ripples` over all
     frames, or None when every frame is zero (before entry, long after, or out of view): the projected
@@ -337,7 +332,7 @@ def ripple_box(scene, entry_xy, t_since_entry_s, params: RippleParams, frame_siz
     r = max((_extent(params, float(ti)) for ti in t), default=0.0)
     if r <= 0.0:
         return None
-    return intersection(_disc_box(scene, entry, r, fs), _water_bbox(scene, fs))
+    return intersection(_disc_box(scene, entry, r, fs), polygon_box(scene.water_polygon, fs))
 
 
 def water_points(scene, box: Box) -> dict[str, np.ndarray]:

@@ -685,12 +685,7 @@ class Trainer:
         d, tc, pos = self.d, self.tc, self.pos
         replay = tc.passes > 1
         start = 0 if replay else pos.step
-        stream = ClipStream(self.cfg, "train", self.cfg.dataset.epoch_size, tc.batch_size, d.rank, d.world,
-                            epoch=pos.epoch, start_batch=start)
-        self.net.train()
-        per_step = tc.batch_size * d.world
-        bar = progress(total=self.steps * per_step, desc=f"epoch {pos.epoch}", main=d.main,
-                       initial=pos.step * per_step)
+        stream, bar = self._epoch_start(start, self.steps, pos.step, f"epoch {pos.epoch}")
         store: list[tuple[Tensor, Tensor, Tensor]] = []
         try:
             self._t_prev = time.perf_counter()
@@ -734,12 +729,7 @@ class Trainer:
         step by step (the samples are); a resumed epoch streams its first
         ``fresh`` batches again into the store, then goes on."""
         d, tc, pos = self.d, self.tc, self.pos
-        stream = ClipStream(self.cfg, "train", self.cfg.dataset.epoch_size, tc.batch_size, d.rank, d.world,
-                            epoch=pos.epoch, start_batch=0)
-        self.net.train()
-        per_step = tc.batch_size * d.world
-        bar = progress(total=self.pass_steps * per_step, desc=f"epoch {pos.epoch} (fresh)", main=d.main,
-                       initial=pos.fresh * per_step)
+        stream, bar = self._epoch_start(0, self.pass_steps, pos.fresh, f"epoch {pos.epoch} (fresh)")
         seed = np.random.SeedSequence([self.cfg.seed, pos.epoch, d.rank, pos.fresh, 0xA070]).generate_state(2)
         store = ReplayStore(self.pass_steps * tc.batch_size,
                             torch.Generator().manual_seed(int(seed[0]) << 32 | int(seed[1])))
@@ -780,6 +770,17 @@ class Trainer:
             bar.close()
             self.flush()
         return pos.fresh >= self.pass_steps
+
+    def _epoch_start(self, start_batch: int, total_steps: int, done_steps: int, desc: str):
+        """The net in training mode, this rank's stream of the current epoch
+        from batch ``start_batch``, and a progress bar over ``total_steps``
+        steps (in clips of every rank) of which ``done_steps`` are done."""
+        d, tc = self.d, self.tc
+        stream = ClipStream(self.cfg, "train", self.cfg.dataset.epoch_size, tc.batch_size, d.rank, d.world,
+                            epoch=self.pos.epoch, start_batch=start_batch)
+        self.net.train()
+        per_step = tc.batch_size * d.world
+        return stream, progress(total=total_steps * per_step, desc=desc, main=d.main, initial=done_steps * per_step)
 
     def _all_ranks(self, flag: bool) -> bool:
         """``flag`` on every rank (one all-reduce under DDP)."""
