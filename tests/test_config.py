@@ -27,6 +27,7 @@ DEFAULT_YAML_CHANGES = {
     ("distractors", "glint_probability"): 0.2,
     ("ripples", "enabled"): True,
     ("dataset", "max_resample"): 100,
+    ("dataset", "after_entry_windows"): 4,
 }
 
 
@@ -125,6 +126,13 @@ def test_file_errors(tmp_path):
     bad.write_text("shader: [1, 2\n")
     with pytest.raises(ConfigError, match="not valid YAML"):
         load_config(bad)
+    indented = tmp_path / "indented.yaml"
+    indented.write_text("train:\n  epochs: 2\n  lr: 0.1: x\n")
+    with pytest.raises(ConfigError) as err:  # one line, with the place of the mistake: the second colon, 1-based
+        load_config(indented)
+    assert "\n" not in str(err.value) and "line 3, column 10" in str(err.value), str(err.value)
+    with pytest.raises(ConfigError, match="overrides: expected a list of 'section.key=value' strings"):
+        load_config(None, "train.batch_size=4")
     lst = tmp_path / "list.yaml"
     lst.write_text("- 1\n- 2\n")
     with pytest.raises(ConfigError, match="top level must be a mapping"):

@@ -396,7 +396,9 @@ def test_resume_sees_the_moved_small_cnn_as_the_same_model(tmp_path):
     old = load_config(REPO / "configs" / "quick.yaml", ["train.model=thermalsynth_torch.train:small_cnn"])
     ck = tmp_path / "last.pt"
     torch.save(checkpoint_dict("last", nn.Linear(1, 1), old.train.model, 2, 3, old), ck)
-    cfg, _ = T.resolve_config(T.parse_args(["--resume", str(ck), "--config", str(REPO / "configs" / "quick.yaml")]))
+    # (quick.yaml names another model now; the new path of the same one is given as an override)
+    cfg, _ = T.resolve_config(T.parse_args(["--resume", str(ck), "--config", str(REPO / "configs" / "quick.yaml"),
+                                            "train.model=thermalsynth_torch.models:small_cnn"]))
     assert cfg.train.model == "thermalsynth_torch.models:small_cnn"
     with pytest.raises(T.SetupError, match="train.model"):
         T.resolve_config(T.parse_args(["--resume", str(ck), "train.model=resnet18"]))

@@ -763,6 +763,15 @@ def _config_text(path: str | os.PathLike) -> tuple[str, str]:
     raise ConfigError(f"config {'' if is_name else 'file '}{text!r} {what}; shipped configs: {', '.join(names)}")
 
 
+def _yaml_problem(e: yaml.YAMLError) -> str:
+    """A YAML error on one line: what is wrong and where (line and column, 1-based)."""
+    mark = getattr(e, "problem_mark", None)
+    problem = getattr(e, "problem", None)
+    if mark is None or problem is None:
+        return " ".join(str(e).split())
+    return f"{problem} at line {mark.line + 1}, column {mark.column + 1}"
+
+
 def load_config(path: str | os.PathLike | None = None, overrides: Sequence[str] = ()) -> Config:
     """Load ``path`` (YAML; missing keys take their defaults), apply overrides.
 
@@ -781,10 +790,12 @@ def load_config(path: str | os.PathLike | None = None, overrides: Sequence[str] 
         try:
             loaded = yaml.safe_load(text)
         except yaml.YAMLError as e:
-            raise ConfigError(f"{what} is not valid YAML: {e}") from None
+            raise ConfigError(f"{what} is not valid YAML: {_yaml_problem(e)}") from None
         if loaded is not None and not isinstance(loaded, Mapping):
             raise ConfigError(f"{what}: top level must be a mapping, got {type(loaded).__name__}")
         data = dict(loaded or {})
+    if isinstance(overrides, (str, bytes)):
+        raise ConfigError(f"overrides: expected a list of 'section.key=value' strings, got the string {overrides!r}")
     for ov in overrides:
         data = _deep_merge(data, parse_override(ov))
     return config_from_dict(data)
