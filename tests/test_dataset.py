@@ -230,6 +230,16 @@ def test_bad_configs(override, msg):
         ThermalSynthDataset(load_config(None, [override]))
 
 
+def test_a_dict_of_sections_is_a_config_like_a_yaml_file():
+    d = ThermalSynthDataset({"clip": {"n_frames": 2}, "dataset": {"epoch_size": 7}})
+    assert d.config == load_config(None, ["clip.n_frames=2", "dataset.epoch_size=7"]) and len(d) == 7
+    with pytest.raises(ConfigError, match="clip.n_frames"):
+        ThermalSynthDataset({"clip": {"n_frames": 0}})
+    with pytest.raises(ConfigError, match="config: expected a Config, a YAML path, a dict of sections or None, "
+                                          "got int"):
+        ThermalSynthDataset(3)
+
+
 def test_constructing_the_dataset_creates_no_gl_context():
     import subprocess
     import sys

@@ -39,14 +39,14 @@ post-processing on the person's ROI only; background clips cached per worker.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 
 import numpy as np
 import torch
 from torch.utils.data import IterableDataset, get_worker_info
 
 from .backgrounds import check_source
-from .config import Config, ConfigError, load_config
+from .config import Config, ConfigError, config_from_dict, load_config
 from .sample import render_sample
 from .worker import WorkerState
 
@@ -90,8 +90,9 @@ class ThermalSynthDataset(IterableDataset):
     (``[3, 185, 115]`` by default), ``label`` int64 (0 no fall, 1 fall).
 
     Args:
-        config: a :class:`~thermalsynth_torch.config.Config`, a YAML path, or None
-            for the defaults.
+        config: a :class:`~thermalsynth_torch.config.Config`, a YAML path (or
+            a shipped config's name), a nested dict of sections (validated
+            like a YAML file), or None for the defaults.
         split: ``"train"``, ``"val"`` or ``"test"`` (separate seed domains).
         num_samples: samples per pass (default ``dataset.epoch_size``).
         return_meta: also yield a dict, :meth:`SampleMeta.as_dict()
@@ -120,7 +121,12 @@ class ThermalSynthDataset(IterableDataset):
                  return_meta: bool = False, block: int = 1, epoch: int = 0, start_batch: int = 0,
                  rank: int | None = None, world: int | None = None, auto_epoch: bool = False) -> None:
         super().__init__()
-        if not isinstance(config, Config):
+        if isinstance(config, Mapping):
+            config = config_from_dict(dict(config))
+        elif not isinstance(config, Config):
+            if config is not None and not isinstance(config, (str, os.PathLike)):
+                raise ConfigError(f"config: expected a Config, a YAML path, a dict of sections or None, got "
+                                  f"{type(config).__name__}")
             config = load_config(config)
         if split not in SPLITS:
             raise ConfigError(f"split: {split!r} is not one of {', '.join(SPLITS)}")
