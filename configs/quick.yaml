@@ -16,12 +16,13 @@
 #   while the next fresh batch is being made the step trains on batches
 #   replayed from that store (train.passes: auto, at most train.max_passes
 #   steps per fresh batch): the step never waits for the generator;
-# * a small batch-normalised CNN with a full-resolution first layer
-#   (thermalsynth_torch.models:small_cnn_full_res: eight conv layers, global
-#   max + mean head) instead of AlexNet or ResNet-18, which at lr 1e-3..1e-2
-#   were still at chance after 4,800 clips; its steps are 0.6x as fast as
-#   small_cnn's (stride-2 first), which under passes: auto costs replayed
-#   steps, not fresh clips, and it finds more of the smallest falls;
+# * a small batch-normalised CNN (thermalsynth_torch.models:small_cnn: seven
+#   conv layers, stride-2 first, global max + mean head) instead of AlexNet or
+#   ResNet-18, which at lr 1e-3..1e-2 were still at chance after 4,800 clips
+#   (small_cnn_full_res, a full-resolution first layer, did worse here: its
+#   steps are 0.6x as fast, so fewer replayed steps, and it reads a camera
+#   shake of the real frames as a fall more often; README, "Results on real
+#   frames");
 # * AdamW with a onecycle learning-rate schedule: with the previous four-layer
 #   small CNN on 8,000 cached clips, six passes reached 93 % test accuracy
 #   against 90 % for SGD (lr 5e-3, momentum 0.9) in the same steps;
@@ -32,7 +33,7 @@
 # benchmarks/detector_variants.py compares architectures on the same clips,
 # scored on the validation split.
 train:
-  model: thermalsynth_torch.models:small_cnn_full_res
+  model: thermalsynth_torch.models:small_cnn
   optimizer: adamw
   lr: 0.003
   lr_schedule: onecycle
@@ -51,7 +52,7 @@ train:
 dataset:
   epoch_size: 10000
   max_resample: 100
-  after_entry_windows: 4
+  after_entry_windows: 1   # as the reported run; 4 (configs/default.yaml): other samples of the same distribution, 0.72x the time per after-entry fall
 # The embedded default made to stand in for real footage (issues 13/14): the
 # same stand-in as configs/default.yaml (its comments say what each key does).
 shader:
