@@ -118,16 +118,20 @@ def small_cnn(num_classes: int = 2, in_channels: int = 3, width: int = 8) -> nn.
 def small_cnn_full_res(num_classes: int = 2, in_channels: int = 3, width: int = 8) -> nn.Module:
     """:func:`small_cnn` with its stride-2 first layer replaced by a
     full-resolution 3x3 conv-BN-ReLU of ``width`` channels and a 2x2 max pool
-    (``train.model: thermalsynth_torch.models:small_cnn_full_res``,
-    configs/quick.yaml). The first layer sees every input pixel at its own
-    resolution, so a body of a dozen warped pixels (a head afloat seconds
-    after entry) is not halved before the first non-linearity.
+    (``train.model: thermalsynth_torch.models:small_cnn_full_res``). The first
+    layer sees every input pixel at its own resolution, so a body of a dozen
+    warped pixels (a head afloat seconds after entry) is not halved before the
+    first non-linearity.
 
     ``benchmarks/detector_variants.py`` (variant ``full_res_first``, the same
     layers): 93.9 / 93.7 % validation accuracy (seeds 0 / 1) against 92.8 /
     91.6 % for :func:`small_cnn`, sensitivity 15 / 54 / 75 % against
     11 / 48 / 70 % for falls of 12-25 / 25-50 / 50-100 visible pixels, at
     0.62x the training speed on a CPU. About 80k parameters at width 8.
+    In the quick recipe of the real-footage stand-in (``train.passes: auto``)
+    it did worse than :func:`small_cnn` (89.75 against 91.35 % on the
+    synthetic test split; 7 against 1 false alarm in 97 empty clips of shaken
+    real water), so configs/quick.yaml keeps :func:`small_cnn`.
     """
     conv = conv_bn_relu
     w = width
