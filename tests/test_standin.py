@@ -28,7 +28,9 @@ def _pair(on: list[str], off: list[str], seeds, extra=()):
 def test_ripples_only_on_the_water_of_falls():
     changed = 0
     for st, (_, la, ma, fa), (_, lb, mb, fb) in _pair(["ripples.enabled=true"], ["ripples.enabled=false"], range(5),
-                                                       ["motion.fall_ratio=1.0", "motion.after_entry_weight=0.5"]):
+                                                       ["motion.fall_ratio=1.0", "motion.after_entry_weight=0.5",
+                                                        # the clips the count below was made on
+                                                        "dataset.after_entry_windows=1"]):
         assert (la, ma.kind) == (lb, mb.kind) and la == 1
         diff = np.abs(fa - fb).max(axis=0) > 0.5
         assert not (diff & ~water_pixels(st)).any()
