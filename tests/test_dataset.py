@@ -235,8 +235,7 @@ def test_a_dict_of_sections_is_a_config_like_a_yaml_file():
     assert d.config == load_config(None, ["clip.n_frames=2", "dataset.epoch_size=7"]) and len(d) == 7
     with pytest.raises(ConfigError, match="clip.n_frames"):
         ThermalSynthDataset({"clip": {"n_frames": 0}})
-    with pytest.raises(ConfigError, match="config: expected a Config, a YAML path, a dict of sections or None, "
-                                          "got int"):
+    with pytest.raises(ConfigError, match="config: expected a YAML path or a shipped config's name, got int"):
         ThermalSynthDataset(3)
 
 

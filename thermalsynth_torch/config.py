@@ -751,6 +751,8 @@ def _config_text(path: str | os.PathLike) -> tuple[str, str]:
     ``.yaml`` / ``.yml``) is a shipped config, so ``--config quick`` works from
     any folder and ``--config configs/quick.yaml`` from the checkout.
     """
+    if not isinstance(path, (str, os.PathLike)):
+        raise ConfigError(f"config: expected a YAML path or a shipped config's name, got {type(path).__name__}")
     text = os.fspath(path)
     if Path(text).is_file():
         return f"config file {text!r}", Path(text).read_text()

@@ -124,9 +124,6 @@ class ThermalSynthDataset(IterableDataset):
         if isinstance(config, Mapping):
             config = config_from_dict(dict(config))
         elif not isinstance(config, Config):
-            if config is not None and not isinstance(config, (str, os.PathLike)):
-                raise ConfigError(f"config: expected a Config, a YAML path, a dict of sections or None, got "
-                                  f"{type(config).__name__}")
             config = load_config(config)
         if split not in SPLITS:
             raise ConfigError(f"split: {split!r} is not one of {', '.join(SPLITS)}")

@@ -87,6 +87,15 @@ class GlobalMaxMean(nn.Module):
         return torch.cat([x.amax(dim=(2, 3)), x.mean(dim=(2, 3))], dim=1)
 
 
+def _small_cnn_rest(w: int, num_classes: int) -> list[nn.Module]:
+    """The layers :func:`small_cnn` and :func:`small_cnn_full_res` share, after
+    the first ``2 w`` channels at half the input resolution."""
+    conv = conv_bn_relu
+    return [*conv(2 * w, 2 * w), nn.MaxPool2d(2), *conv(2 * w, 4 * w), *conv(4 * w, 4 * w), nn.MaxPool2d(2),
+            *conv(4 * w, 6 * w), *conv(6 * w, 6 * w), nn.MaxPool2d(2),
+            *conv(6 * w, 8 * w), GlobalMaxMean(), nn.Linear(16 * w, num_classes)]
+
+
 def small_cnn(num_classes: int = 2, in_channels: int = 3, width: int = 8) -> nn.Module:
     """A small batch-normalised CNN for CPU runs (``train.model:
     thermalsynth_torch.models:small_cnn``, configs/quick.yaml).
@@ -107,12 +116,7 @@ def small_cnn(num_classes: int = 2, in_channels: int = 3, width: int = 8) -> nn.
     configs/quick.yaml (20,000 fresh clips): 96.7 and 96.45 % on the test
     split (two seeds), against 94.95 % for the previous version.
     """
-    conv = conv_bn_relu
-    w = width
-    return nn.Sequential(*conv(in_channels, 2 * w, stride=2), *conv(2 * w, 2 * w), nn.MaxPool2d(2),
-                         *conv(2 * w, 4 * w), *conv(4 * w, 4 * w), nn.MaxPool2d(2),
-                         *conv(4 * w, 6 * w), *conv(6 * w, 6 * w), nn.MaxPool2d(2),
-                         *conv(6 * w, 8 * w), GlobalMaxMean(), nn.Linear(16 * w, num_classes))
+    return nn.Sequential(*conv_bn_relu(in_channels, 2 * width, stride=2), *_small_cnn_rest(width, num_classes))
 
 
 def small_cnn_full_res(num_classes: int = 2, in_channels: int = 3, width: int = 8) -> nn.Module:
@@ -133,12 +137,8 @@ def small_cnn_full_res(num_classes: int = 2, in_channels: int = 3, width: int = 
     synthetic test split; 7 against 1 false alarm in 97 empty clips of shaken
     real water), so configs/quick.yaml keeps :func:`small_cnn`.
     """
-    conv = conv_bn_relu
-    w = width
-    return nn.Sequential(*conv(in_channels, w), nn.MaxPool2d(2), *conv(w, 2 * w), *conv(2 * w, 2 * w), nn.MaxPool2d(2),
-                         *conv(2 * w, 4 * w), *conv(4 * w, 4 * w), nn.MaxPool2d(2),
-                         *conv(4 * w, 6 * w), *conv(6 * w, 6 * w), nn.MaxPool2d(2),
-                         *conv(6 * w, 8 * w), GlobalMaxMean(), nn.Linear(16 * w, num_classes))
+    return nn.Sequential(*conv_bn_relu(in_channels, width), nn.MaxPool2d(2), *conv_bn_relu(width, 2 * width),
+                         *_small_cnn_rest(width, num_classes))
 
 
 class FallDetector(nn.Module):
