@@ -116,7 +116,8 @@ motion:
   after_entry_s: [1.4, 5.7]
 dataset:
   min_visible_px: 12
-  max_resample: 100         # after-entry falls are often too small or submerged to see: more redraws (about 8 per after-entry fall)
+  max_resample: 200         # after-entry falls are often too small, submerged or faint to see: more redraws (about 12 per after-entry fall)
+  min_visible_contrast: 16  # 12 px of the person 16 levels off the background: out of the water texture (README, "What a fall label means")
   after_entry_windows: 4    # other frame windows of an invisible after-entry fall before a new fall (0.72x its time; 1: off)
   background_cache: 256
   epoch_size: 138000

@@ -51,7 +51,8 @@ train:
   log_every: 10
 dataset:
   epoch_size: 10000
-  max_resample: 100
+  max_resample: 200        # the contrast rule below redraws faint falls too: about 10 tries per after-entry fall
+  min_visible_contrast: 16 # a fall must stand out of the water texture (README, "What a fall label means")
   after_entry_windows: 1   # as the reported run; 4 (configs/default.yaml): other samples of the same distribution, 0.72x the time per after-entry fall
 # The embedded default made to stand in for real footage (issues 13/14): the
 # same stand-in as configs/default.yaml (its comments say what each key does).

@@ -26,7 +26,8 @@ DEFAULT_YAML_CHANGES = {
     ("distractors", "boat_probability"): 0.1,
     ("distractors", "glint_probability"): 0.2,
     ("ripples", "enabled"): True,
-    ("dataset", "max_resample"): 100,
+    ("dataset", "max_resample"): 200,
+    ("dataset", "min_visible_contrast"): 16.0,
     ("dataset", "after_entry_windows"): 4,
 }
 

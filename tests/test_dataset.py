@@ -162,7 +162,7 @@ def test_sample_shapes_types_and_meta(ds):
     assert y.dtype == torch.int64 and int(y) in (0, 1)
     assert 0.0 <= float(x.min()) and float(x.max()) <= 1.0
     for key in ("mask", "box", "kind", "background_id", "seed", "index", "label", "tries", "visible_px",
-                "person_geometry", "timings_ms", "body", "lod", "events"):
+                "visible_contrast", "person_geometry", "timings_ms", "body", "lod", "events"):
         assert key in meta
     assert meta["mask"].shape == (3, 288, 384) and meta["index"] == 0 and list(meta["seed"]) == ds.sample_seed(0)
     default_collate([meta, ds.sample(1)[2]])  # no None anywhere

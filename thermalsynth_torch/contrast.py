@@ -75,4 +75,35 @@ def person_contrast(frame: np.ndarray, region: np.ndarray | Sequence[int], q: fl
     return float(np.percentile(inside, q) - np.median(f[ring]))
 
 
-__all__ = ["person_contrast", "ring_mask"]
+def visible_contrast(change: np.ndarray, mask: np.ndarray, n_px: int) -> float:
+    """How strongly at least ``n_px`` of the person's pixels show in one frame,
+    8-bit levels (>= 0): the largest, over frames, of the ``n_px``-th largest
+    absolute level change ``|change|`` inside ``mask``; 0.0 when no frame has
+    ``n_px`` masked pixels.
+
+    ``change``: (T, H, W) the composite minus the background without the
+    person, 8-bit levels (what the person adds, post-processing and
+    compositing included); ``mask``: (T, H, W) bool, the person's pixels.
+    Unlike :func:`person_contrast` this needs the background without the
+    person, which only a synthetic clip has: it is the label's test of
+    whether a fall can be seen at all (``dataset.min_visible_contrast``).
+
+    >>> c = np.zeros((1, 4, 4)); c[0, 0, :3] = (30.0, -20.0, 5.0)
+    >>> visible_contrast(c, c != 0, 2)
+    20.0
+    """
+    d = np.abs(np.asarray(change, dtype=np.float64))
+    m = np.asarray(mask, dtype=bool)
+    if d.ndim != 3 or m.shape != d.shape:
+        raise ValueError(f"visible_contrast: change and mask must be the same (T, H, W), got {d.shape} and {m.shape}")
+    if n_px < 1:
+        raise ValueError(f"visible_contrast: n_px must be >= 1, got {n_px}")
+    best = 0.0
+    for dt, mt in zip(d, m, strict=True):
+        vals = dt[mt]
+        if vals.size >= n_px:
+            best = max(best, float(np.partition(vals, vals.size - n_px)[vals.size - n_px]))
+    return best
+
+
+__all__ = ["person_contrast", "ring_mask", "visible_contrast"]

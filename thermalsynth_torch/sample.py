@@ -20,6 +20,7 @@ from .backgrounds.base import BackgroundClip
 from .body_pool import draw_slot
 from .camera import PinholeCamera, projected_box
 from .config import Config
+from .contrast import visible_contrast
 from .crowd import (
     mirror_on_water,
     people_box,
@@ -452,6 +453,16 @@ def visible_water_px(layers: PersonLayers, st: WorkerState, cfg: Config) -> int:
     return int((_warp_frames(layers.mask, st, cfg) > 0.5).sum(axis=(1, 2)).max())
 
 
+def water_contrast(comp: np.ndarray, frames: np.ndarray, mask: np.ndarray, st: WorkerState, cfg: Config) -> float:
+    """How strongly ``dataset.min_visible_px`` of the person's pixels show in
+    the warped water region in one frame, 8-bit levels
+    (:func:`~thermalsynth_torch.contrast.visible_contrast`): ``comp`` the
+    composite with the person (T, H, W), ``frames`` the same background
+    without, ``mask`` the person's pixels, all full frames."""
+    change = _warp_frames(np.ascontiguousarray(comp - frames, dtype=np.float32), st, cfg)
+    return visible_contrast(change, _warp_frames(mask, st, cfg) > 0.5, cfg.dataset.min_visible_px)
+
+
 SKIN_PART_IDS = [i for i, n in enumerate(PARTS) if n in ("head", "hand")]
 """Part ids of bare skin (head, hands)."""
 
@@ -576,7 +587,10 @@ class SampleMeta:
     without one); ``box`` (y0, y1, x0, x1) the pixel bounds of the mask over
     all frames, None when it is empty; ``tries`` the draws it took (see
     ``dataset.max_resample``); ``visible_px`` the most person pixels inside
-    the warped water region in one frame; ``timings_ms`` milliseconds per
+    the warped water region in one frame; ``visible_contrast`` the 8-bit
+    levels by which that many of them change the background in one frame
+    (:func:`water_contrast`; 0.0 without a person in the water region);
+    ``timings_ms`` milliseconds per
     stage of :data:`TIMED_STAGES`; ``person_geometry`` of the posed person
     (None without one); ``body`` the phenotype, ``lod`` the mesh level of
     detail and ``events`` the motion's event times (seconds from the first
@@ -596,6 +610,7 @@ class SampleMeta:
     tries: int
     visible_px: int
     timings_ms: dict[str, float]
+    visible_contrast: float = 0.0
     box: tuple[int, int, int, int] | None = None
     person_geometry: PersonGeometry | None = None
     body: Phenotype | None = None
@@ -633,6 +648,7 @@ class SampleMeta:
             "label": int(self.label), "kind": self.kind, "background_id": self.background_id, "mask": self.mask,
             "box": np.array(self.box if self.box is not None else (-1, -1, -1, -1), np.int64),
             "tries": int(self.tries), "visible_px": int(self.visible_px),
+            "visible_contrast": float(self.visible_contrast),
             "timings_ms": {k: float(self.timings_ms.get(k, 0.0)) for k in TIMED_STAGES},
             "person_geometry": {
                 "com_world": geom.com_world if geom is not None else np.full((t, 3), np.nan),
@@ -676,50 +692,19 @@ def _pose_and_render(cfg: Config, st: WorkerState, kind: str, phen: Phenotype, m
     return person, geom, layers, visible_px, label
 
 
-def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: int, keep_full: bool = False,
-                  split_id: int = 0):
-    """One clip: ``(clip float32 (T, H_out, W_out) in [0, 1], label, meta)``
-    with ``meta`` a :class:`SampleMeta`; with ``keep_full`` also the full
-    composite frames (T, H, W), 8-bit levels. ``seed``: the sample's index
-    (>= 0; the dataset passes it), which seeds the post-processing and, with
-    ``people.body_pool``, picks the body pool's generation; ``split_id``: the
-    split (``dataset.SPLITS``) whose pool the bodies come from.
-
-    Label rule: 1 when the person's centre of mass has left the quay in some
-    frame (:func:`~thermalsynth_torch.motion.has_left_quay`: beyond the edge
-    and below the quay level) and at least ``dataset.min_visible_px`` person
-    pixels fall inside the warped water region in some frame; else 0. A fall
-    draw that misses either is redrawn, at most ``dataset.max_resample``
-    times, from the same generator. The first half of the rule needs only
-    the motion, so a fall motion that fails it is redrawn before the body is
-    skinned and rendered.
-    With ``dataset.after_entry_windows`` > 1 an after-entry fall that is not
-    visible enough first tries other frame windows of the same fall
-    (:func:`~thermalsynth_torch.motion.rewindow`), each a try.
-    """
-    timer = _Timer()
+def _draw_person(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: int, split_id: int,
+                 want_fall: bool, occlusion: np.ndarray, articulation: float | None, timer: _Timer, tries: int):
+    """The draw loop of :func:`render_sample` from try ``tries``: a person (or
+    none) whose label is the one wanted, by the pixel half of the rule;
+    ``(person, geom, layers, visible_px, label, tries)``."""
     mc = cfg.motion
-    want_fall = bool(rng.uniform() < mc.fall_ratio)
-    bg_index = int(rng.integers(len(st.source)))
-    bg = _background(st, cfg, bg_index)
-    frames = bg.frames.astype(np.float32)
-    t, h, w = frames.shape
-    occlusion = st.scene.occlusion_mask if bg.occlusion is None else (bg.occlusion | st.scene.occlusion_mask)
-    cond, mannequin, articulation = None, False, None
-    if cfg.people.preset == "insulated":
-        cond = ThermalConditions.of_clip(bg, rng)
-        if want_fall and cfg.people.mannequin_ratio > 0 and rng.uniform() < cfg.people.mannequin_ratio:
-            mannequin = True
-            articulation = float(rng.uniform(*cfg.people.mannequin_articulation))
-    timer.lap("background")
-
     person, geom, layers, phen = None, None, None, None
-    label, visible_px, tries = 0, 0, 0
+    label, visible_px = 0, 0
     while True:
         tries += 1
         kind = draw_kind(rng, want_fall, mc.fall_kinds, mc.no_fall_kinds, mc.empty_ratio)
         if kind == "empty":
-            person, layers = None, None
+            person, geom, layers = None, None, None
             break
         if phen is None:
             phen = draw_phenotype(cfg, st, rng, seed, split_id)
@@ -753,18 +738,80 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
                 f"no visible fall after {tries} draws (dataset.max_resample): check warp.polygon against "
                 "scene.quay_y_range and the camera"
             )
-    crowd = [] if person is None else [person, *draw_bystanders(cfg, st, rng, seed, split_id)]
-    drawn = crowd_layers(cfg, st, crowd, layers, occlusion, rng) if len(crowd) > 1 else layers
-    mask = layers.mask if layers is not None else np.zeros((t, h, w), np.float32)
-    t_wets = [wet_times(p.motion) for p in crowd]
-    comp_np = frames  # nothing of a person in view: the background as it is
+    return person, geom, layers, visible_px, label, tries
+
+
+def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: int, keep_full: bool = False,
+                  split_id: int = 0):
+    """One clip: ``(clip float32 (T, H_out, W_out) in [0, 1], label, meta)``
+    with ``meta`` a :class:`SampleMeta`; with ``keep_full`` also the full
+    composite frames (T, H, W), 8-bit levels. ``seed``: the sample's index
+    (>= 0; the dataset passes it), which seeds the post-processing and, with
+    ``people.body_pool``, picks the body pool's generation; ``split_id``: the
+    split (``dataset.SPLITS``) whose pool the bodies come from.
+
+    Label rule: 1 when the person's centre of mass has left the quay in some
+    frame (:func:`~thermalsynth_torch.motion.has_left_quay`: beyond the edge
+    and below the quay level) and at least ``dataset.min_visible_px`` person
+    pixels fall inside the warped water region in some frame; else 0. A fall
+    draw that misses either is redrawn, at most ``dataset.max_resample``
+    times, from the same generator. The first half of the rule needs only
+    the motion, so a fall motion that fails it is redrawn before the body is
+    skinned and rendered.
+    With ``dataset.after_entry_windows`` > 1 an after-entry fall that is not
+    visible enough first tries other frame windows of the same fall
+    (:func:`~thermalsynth_torch.motion.rewindow`), each a try.
+    With ``dataset.min_visible_contrast`` > 0 a fall must also show: that
+    many of those pixels must change the background by at least so many
+    8-bit levels in one frame once shaded, post-processed and composited
+    (:func:`water_contrast`, before reflections, ripples, distractors and the
+    sensor); a fainter one is redrawn (a new person and motion, the same
+    background and conditions), each a try.
+    """
+    timer = _Timer()
+    mc = cfg.motion
+    want_fall = bool(rng.uniform() < mc.fall_ratio)
+    bg_index = int(rng.integers(len(st.source)))
+    bg = _background(st, cfg, bg_index)
+    frames = bg.frames.astype(np.float32)
+    t, h, w = frames.shape
+    occlusion = st.scene.occlusion_mask if bg.occlusion is None else (bg.occlusion | st.scene.occlusion_mask)
+    cond, mannequin, articulation = None, False, None
+    if cfg.people.preset == "insulated":
+        cond = ThermalConditions.of_clip(bg, rng)
+        if want_fall and cfg.people.mannequin_ratio > 0 and rng.uniform() < cfg.people.mannequin_ratio:
+            mannequin = True
+            articulation = float(rng.uniform(*cfg.people.mannequin_articulation))
+    timer.lap("background")
+
+    tries = 0
+    while True:
+        person, geom, layers, visible_px, label, tries = _draw_person(cfg, st, rng, seed, split_id, want_fall,
+                                                                      occlusion, articulation, timer, tries)
+        crowd = [] if person is None else [person, *draw_bystanders(cfg, st, rng, seed, split_id)]
+        drawn = crowd_layers(cfg, st, crowd, layers, occlusion, rng) if len(crowd) > 1 else layers
+        mask = layers.mask if layers is not None else np.zeros((t, h, w), np.float32)
+        t_wets = [wet_times(p.motion) for p in crowd]
+        comp_np, looks, gain_scale = frames, None, None  # nothing of a person in view: the background as it is
+        if drawn is not None and drawn.mask.any():
+            if cfg.people.preset == "insulated":
+                looks = [Appearance.sample(rng, cfg.people, cond, mannequin and k == 0) for k in range(len(crowd))]
+                gain_scale = contrast_scale(cfg, rng)
+            comp_np = composite_person(cfg, st, frames, drawn, rng, seed, timer, cond=cond, looks=looks,
+                                       t_wets=t_wets, n_people=len(crowd), gain_scale=gain_scale)
+        # Before reflections and ripples: what the person's own pixels show.
+        contrast = water_contrast(comp_np, frames, mask, st, cfg) if visible_px else 0.0
+        if not (want_fall and contrast < cfg.dataset.min_visible_contrast):
+            break
+        # Enough pixels, too faint to tell from the background after shading, blur, noise, JPEG and the
+        # screen: no fall to see. Redrawn like a fall too small to see; the background stays, so that
+        # how bright it is says nothing about the label.
+        if tries >= cfg.dataset.max_resample:
+            raise FallNotVisibleError(
+                f"no fall showing dataset.min_visible_contrast = {cfg.dataset.min_visible_contrast} levels after "
+                f"{tries} draws (dataset.max_resample): the background {bg.clip_id!r} leaves the person too faint"
+            )
     if drawn is not None and drawn.mask.any():
-        looks, gain_scale = None, None
-        if cfg.people.preset == "insulated":
-            looks = [Appearance.sample(rng, cfg.people, cond, mannequin and k == 0) for k in range(len(crowd))]
-            gain_scale = contrast_scale(cfg, rng)
-        comp_np = composite_person(cfg, st, frames, drawn, rng, seed, timer, cond=cond, looks=looks, t_wets=t_wets,
-                                   n_people=len(crowd), gain_scale=gain_scale)
         if cfg.people.reflections:
             comp_np = add_reflections(cfg, st, comp_np, crowd, looks, cond, t_wets, drawn.mask, occlusion,
                                       gain_scale, np.random.default_rng(int(rng.integers(2**63))))
@@ -791,6 +838,7 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
     timer.lap("warp")
     meta = SampleMeta(label=label, kind="empty" if person is None else person.kind, background_id=bg.clip_id,
                       mask=mask, tries=tries, visible_px=visible_px, timings_ms=timer.ms, person_geometry=geom,
+                      visible_contrast=contrast,
                       sensor=sensor, mannequin=mannequin,
                       air_c=math.nan if cond is None else cond.air_c,
                       water_c=math.nan if cond is None else cond.water_c)
