@@ -14,9 +14,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import cv2
 import numpy as np
-from preview_vs_real import _label
+from preview_vs_real import _label, write_sheet
 
 from thermalsynth_torch import ThermalSynthDataset, load_config
 from thermalsynth_torch.imagefiles import list_images, read_grey
@@ -61,10 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     title = _label(np.full((18, sheet.shape[1]), 255, np.uint8),
                    f"top: falls under {threshold:.0f} levels (redrawn by dataset.min_visible_contrast); "
                    "bottom: falls it keeps")
-    sheet = np.vstack([title, sheet])
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(args.out), sheet)
-    print(f"wrote {args.out} ({sheet.shape[1]}x{sheet.shape[0]}): {len(faint)} faint, {len(kept)} kept")
+    print(write_sheet(args.out, np.vstack([title, sheet])) + f": {len(faint)} faint, {len(kept)} kept")
     return 0
 
 

@@ -32,6 +32,14 @@ def _label(img: np.ndarray, text: str) -> np.ndarray:
     return out
 
 
+def write_sheet(path: Path, sheet: np.ndarray) -> str:
+    """Write a contact sheet (8-bit, grey or BGR), making its folder; the line to print."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), sheet):
+        raise OSError(f"could not write {path} (is the extension an image format OpenCV writes?)")
+    return f"wrote {path} ({sheet.shape[1]}x{sheet.shape[0]})"
+
+
 def _fall_clip(config: str, index: int, split: str = "val") -> tuple[np.ndarray, np.ndarray]:
     name, _, extra = config.partition(":")
     cfg = load_config(name, ["motion.fall_ratio=1", *[o for o in extra.split(",") if o]])
@@ -70,10 +78,7 @@ def main(argv: list[str] | None = None) -> int:
         strip = np.hstack([np.pad(f, ((0, 0), (0, 4)), constant_values=255) for f in c]).astype(np.uint8)
         strip = cv2.resize(strip, (384, int(round(strip.shape[0] * 384 / strip.shape[1]))))
         bottom.append(_label(strip, name))
-    sheet = np.vstack([np.hstack(top), np.hstack(bottom)])
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(args.out), sheet)
-    print(f"wrote {args.out} ({sheet.shape[1]}x{sheet.shape[0]})")
+    print(write_sheet(args.out, np.vstack([np.hstack(top), np.hstack(bottom)])))
     return 0
 
 
