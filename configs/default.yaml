@@ -137,6 +137,7 @@ train:
   epochs: 20
   val_size: 34596
   test_size: 2000
+  test_checkpoint: best     # or last (last.pt): what the test and the real-background scoring take
   num_workers: 2
   device: auto
   amp: false

@@ -1,6 +1,7 @@
 # Quick CPU run: 54 minutes on this session's 2-core CPU (about ten on a faster
 # one with the earlier, simpler generator), clip generation included, then the
-# best model is scored on 2,000 clips of the synthetic test split.
+# last epoch's model (train.test_checkpoint: last) is scored on 2,000 clips of
+# the synthetic test split.
 #   time python train.py --config configs/quick.yaml      (writes runs/quick/)
 #   thermalsynth-train --config quick                     (the same, installed from a wheel)
 # Scene, post-processing and motions are the paper's; the appearance and the
@@ -44,6 +45,8 @@ train:
   max_passes: 8
   val_size: 512
   test_size: 2000
+  test_checkpoint: last   # the end of the onecycle schedule: 512 validation clips (+-1.2 points) could not tell the
+                          # two epochs apart and twice picked the half-trained epoch 0 (README, "Results on real frames")
   num_workers: 2
   device: auto
   amp: false

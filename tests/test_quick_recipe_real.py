@@ -1,28 +1,32 @@
 """Regression bound: the shipped quick recipe's false alarms over empty real
 water (the four shared LTD frames), still and shaken.
 
-Runs on the checkpoint the README's main command writes (runs/quick/best.pt,
-which .ci/run trains before the tests); skipped where it or ../shared is
+Runs on the checkpoint the README's main command writes and tests
+(runs/quick/last.pt: configs/quick.yaml's train.test_checkpoint; .ci/run
+trains it before the tests); skipped where it or ../shared is
 missing. Only empty-water clips are drawn (motion.fall_ratio=0,
 motion.empty_ratio=1): every positive is a false alarm.
 """
 import pytest
 
+from thermalsynth_torch import load_config
 from thermalsynth_torch.checkpoint import load_detector
 from thermalsynth_torch.realeval import evaluate_real_backgrounds
 
 from conftest import REPO
 
 LTD = REPO.parent / "shared" / "data" / "ltd"
-CHECKPOINT = REPO / "runs" / "quick" / "best.pt"
+QUICK = load_config(REPO / "configs" / "quick.yaml")
+CHECKPOINT = REPO / QUICK.train.out_dir / f"{QUICK.train.test_checkpoint}.pt"
 N_CLIPS = 96
-# Measured on 1,000 test clips (97 empty, distractors included): still 2.1 %, shaken 1.0 % (passes: auto;
-# with 4 fixed passes 1.0 % and 2.1 %; the recipe before the stand-in: 0 % and 5.2 %).
+# Measured on 1,000 test clips (97 empty, distractors included): still 1.0 %, shaken 3.1 % (the contrast rule,
+# the last model); before it 2.1 % and 1.0 % (passes: auto; with 4 fixed passes 1.0 % and 2.1 %; the recipe
+# before the stand-in: 0 % and 5.2 %).
 MAX_FALSE_ALARM_RATE = {"still": 0.05, "shaken": 0.15}
 
 
 @pytest.mark.skipif(not (LTD.is_dir() and CHECKPOINT.is_file()),
-                    reason="needs ../shared/data/ltd and runs/quick/best.pt (train.py --config configs/quick.yaml)")
+                    reason=f"needs ../shared/data/ltd and {CHECKPOINT} (train.py --config configs/quick.yaml)")
 def test_quick_recipe_false_alarms_on_empty_real_water():
     ck = load_detector(CHECKPOINT, ["motion.fall_ratio=0", "motion.empty_ratio=1"], device="cpu")
     rep = evaluate_real_backgrounds(ck.model, ck.config, LTD, N_CLIPS, workers=2, device="cpu")

@@ -23,6 +23,7 @@ from torch import nn  # noqa: E402
 from thermalsynth_torch import load_config  # noqa: E402
 from thermalsynth_torch import train as T  # noqa: E402
 from thermalsynth_torch.checkpoint import checkpoint_dict, load_detector  # noqa: E402
+from thermalsynth_torch.config import ConfigError  # noqa: E402
 from thermalsynth_torch.dataset import ThermalSynthDataset, shard_blocks  # noqa: E402
 from thermalsynth_torch.metrics import METRICS_KEYS, Metrics  # noqa: E402
 from thermalsynth_torch.models import build_model  # noqa: E402
@@ -310,6 +311,25 @@ def test_sigterm_finishes_the_step_and_writes_a_mid_epoch_checkpoint(tmp_path, m
     assert signal.getsignal(signal.SIGTERM) is before  # handlers restored
     ck = torch.load(tmp_path / "run" / "last.pt", weights_only=True)
     assert (ck["epoch"], ck["step"], ck["sample_position"]) == (0, 2, 32)
+
+
+def test_test_checkpoint_last_scores_the_last_epochs_model(tmp_path):
+    out = tmp_path / "run"
+    assert T.main(tiny(out, "train.test_size=16", "train.test_checkpoint=last")) == 0
+    test = json.loads((out / "test_metrics.json").read_text())
+    assert test["test_checkpoint"] == "last" and Path(test["checkpoint"]) == out / "last.pt"
+    assert test["epoch"] == 1  # the second (last) of train.epochs=2
+    # The confusion is last.pt's own on the first 16 test clips, counted here from its predictions.
+    ck = load_detector(out / "last.pt", device="cpu")
+    ds = ThermalSynthDataset(ck.config, split="test", num_samples=16)
+    confusion = [[0, 0], [0, 0]]
+    with torch.no_grad():
+        for i in range(16):
+            x, y = ds.sample(i)
+            confusion[int(y)][int(ck.model(x[None]).argmax(1))] += 1
+    assert test["metrics"]["confusion_matrix"] == confusion
+    with pytest.raises(ConfigError, match="test_checkpoint"):
+        load_config(None, ["train.test_checkpoint=first"])
 
 
 def test_ddp_two_processes_on_gloo(tmp_path):

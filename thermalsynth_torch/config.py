@@ -350,6 +350,10 @@ class TrainConfig:
                                               "on the batch itself, the rest replayed)")
     val_size: int = _f(34596, ge=2, doc="fixed synthetic validation samples (paper: 17,298 per class)")
     test_size: int = _f(2000, ge=0, doc="synthetic test samples evaluated after training (0: skip)")
+    test_checkpoint: str = _f("best", choices=("best", "last"),
+                              doc="the model the test and the real-background scoring take: best (best.pt, the "
+                                  "best validation accuracy; the paper's protocol) or last (last.pt, the end of "
+                                  "the schedule: where a small validation split cannot tell epochs apart)")
     num_workers: int = _f(2, ge=0, le=256, doc="DataLoader workers per process")
     device: str = _f("auto", doc="auto, cpu, cuda or cuda:N")
     amp: bool = _f(False, doc="mixed precision: float16 autocast with loss scaling on CUDA, bfloat16 autocast on CPU")

@@ -11,7 +11,8 @@ dataset's ``start_batch`` restarts a rank's sequence at any batch ``k``: that
 is how ``--resume`` continues mid-epoch exactly.
 
 Files (rank 0 only) in ``train.out_dir``: ``last.pt`` (every epoch, and when
-stopped early), ``best.pt`` (best validation accuracy; both in the format of
+stopped early), ``best.pt`` (best validation accuracy; ``train.test_checkpoint`` says
+which of the two the test scores; both in the format of
 :mod:`~thermalsynth_torch.checkpoint`), ``log.jsonl`` (one line per epoch),
 ``test_metrics.json`` (the layout of :func:`~thermalsynth_torch.metrics.metrics_from_confusion`
 under ``metrics``; with ``eval.real_backgrounds`` the report of
@@ -607,7 +608,7 @@ class Trainer:
     # ------------------------------------------------------------------ loop
 
     def run(self) -> int:
-        """Train to ``train.epochs``, then test the best model. Returns the exit code."""
+        """Train to ``train.epochs``, then test the model of ``train.test_checkpoint``. Returns the exit code."""
         d, tc = self.d, self.tc
         steps = (f"{self.steps} fresh steps of {tc.batch_size} per rank each, with replayed steps while the "
                  f"generator works (passes: auto, at most {tc.max_passes} steps per fresh one)") if self.auto \
@@ -903,28 +904,33 @@ class Trainer:
         self.log.epoch(rec)
 
     def test(self) -> None:
-        """Evaluate the best model on ``train.test_size`` samples of split
+        """Evaluate the model of ``train.test_checkpoint`` (best.pt or last.pt)
+        on ``train.test_size`` samples of split
         "test" (``metrics`` of test_metrics.json), then, with
         ``eval.real_backgrounds``, on the test split composited onto those
         real stills (``real_backgrounds``, :mod:`~thermalsynth_torch.realeval`)."""
         tc, d = self.tc, self.d
-        best = self.out / "best.pt"
+        tested = self.out / f"{tc.test_checkpoint}.pt"
         real = self.cfg.eval.real_backgrounds
         if tc.test_size == 0 and real is None:
             return
         d.barrier()
-        if not best.is_file():
-            self.log.say(f"no {best} (no epoch was validated): test skipped")
+        if not tested.is_file():
+            self.log.say(f"no {tested} (no epoch was validated): test skipped")
             return
-        ck = read_checkpoint(best)
+        ck = read_checkpoint(tested)
         self.model.backbone.load_state_dict(ck["model"])
-        out = {"split": "test", "checkpoint": str(best), "model_name": tc.model, "best_epoch": ck["epoch"],
+        # best.pt's epoch is the epoch it was validated after; last.pt's the next one to run
+        epoch = ck["epoch"] if tc.test_checkpoint == "best" else ck["epoch"] - 1
+        out = {"split": "test", "checkpoint": str(tested), "test_checkpoint": tc.test_checkpoint,
+               "model_name": tc.model, "epoch": epoch, "best_epoch": ck["best_epoch"],
                "best_val_acc": ck["best_val_acc"], "confusion_matrix_layout": CM_LAYOUT}
         if tc.test_size:
             data = EvalSet(self.cfg, "test", tc.test_size, d, self.cfg.eval.batch_size, keep=False)
             m = evaluate(self.model, data, d, self.amp, tc.channels_last, desc="test")
             out["metrics"] = m.as_dict()
-            self.log.say(f"test ({m.count} samples, best model of epoch {ck['epoch']}): accuracy {m.accuracy:.4f}, "
+            self.log.say(f"test ({m.count} samples, {tc.test_checkpoint} model, of epoch {epoch}): "
+                         f"accuracy {m.accuracy:.4f}, "
                          f"sensitivity {m.recall(1):.4f}, specificity {m.recall(0):.4f}, "
                          f"confusion {m.confusion}")
         if real is not None and d.main:  # one process renders and scores them all
@@ -935,7 +941,7 @@ class Trainer:
             atomic_write_text(json.dumps(out, indent=2) + "\n", self.out / "test_metrics.json")
 
     def real_background_test(self, folder: str) -> dict | None:
-        """The real-background report of the loaded best model (None, with one
+        """The real-background report of the loaded model (None, with one
         warning line, when ``folder`` cannot be used: a configured folder a
         new user lacks must not fail a finished run)."""
         from .realeval import RealEvalError, evaluate_real_backgrounds, report_table
