@@ -7,7 +7,7 @@ the 8-bit levels by which ``min_visible_px`` of the person's warped pixels
 change the background, the quantity ``dataset.min_visible_contrast`` tests).
 Writes benchmarks/results/fall_subsets.json.
 
-    python benchmarks/fall_subsets.py --checkpoints runs/quick/best.pt runs/quick_prev/best.pt [-n 600] [--workers 2]
+    python benchmarks/fall_subsets.py --checkpoints runs/quick/last.pt runs/quick_prev/last.pt [-n 600] [--workers 2]
 
 The clips come from the first checkpoint's config with the subset's
 overrides (``after_entry``: ``motion.after_entry_weight=1.0
