@@ -448,19 +448,25 @@ def add_entry_ripples(cfg: Config, st: WorkerState, comp: np.ndarray, motion: Mo
     return out
 
 
+def water_mask(layers: PersonLayers, st: WorkerState, cfg: Config) -> np.ndarray:
+    """The person's pixels inside the warped water region, bool (T, height, width)."""
+    return _warp_frames(layers.mask, st, cfg) > 0.5
+
+
 def visible_water_px(layers: PersonLayers, st: WorkerState, cfg: Config) -> int:
     """Most person pixels inside the warped water region in any one frame."""
-    return int((_warp_frames(layers.mask, st, cfg) > 0.5).sum(axis=(1, 2)).max())
+    return int(water_mask(layers, st, cfg).sum(axis=(1, 2)).max())
 
 
-def water_contrast(comp: np.ndarray, frames: np.ndarray, mask: np.ndarray, st: WorkerState, cfg: Config) -> float:
+def water_contrast(comp: np.ndarray, frames: np.ndarray, inside: np.ndarray, st: WorkerState, cfg: Config) -> float:
     """How strongly ``dataset.min_visible_px`` of the person's pixels show in
     the warped water region in one frame, 8-bit levels
     (:func:`~thermalsynth_torch.contrast.visible_contrast`): ``comp`` the
     composite with the person (T, H, W), ``frames`` the same background
-    without, ``mask`` the person's pixels, all full frames."""
+    without, both full frames; ``inside`` the person's warped pixels
+    (:func:`water_mask`, which the label's pixel count already took)."""
     change = _warp_frames(np.ascontiguousarray(comp - frames, dtype=np.float32), st, cfg)
-    return visible_contrast(change, _warp_frames(mask, st, cfg) > 0.5, cfg.dataset.min_visible_px)
+    return visible_contrast(change, inside, cfg.dataset.min_visible_px)
 
 
 SKIN_PART_IDS = [i for i, n in enumerate(PARTS) if n in ("head", "hand")]
@@ -680,31 +686,34 @@ def _mask_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
 def _pose_and_render(cfg: Config, st: WorkerState, kind: str, phen: Phenotype, motion: MotionClip,
                      articulation: float | None, occlusion: np.ndarray, rng: np.random.Generator, timer: _Timer):
     """One try of the draw loop: the posed person, its geometry, its layers
-    (None off the water), the visible water pixels and the label."""
+    (None off the water), its pixels inside the warped water region
+    (:func:`water_mask`; None off the water), their most in one frame and the label."""
     person = pose_person(cfg, st, kind, phen, motion, articulation)
     geom = person_geometry(person)
     timer.lap("motion_and_body")
     layers = person_layers(cfg, st, person, occlusion, rng)
-    visible_px = 0 if layers is None else visible_water_px(layers, st, cfg)
+    inside = None if layers is None else water_mask(layers, st, cfg)
+    visible_px = 0 if inside is None else int(inside.sum(axis=(1, 2)).max())
     if layers is not None:
         timer.lap("render")
     label = int(geom.left_quay and visible_px >= cfg.dataset.min_visible_px)
-    return person, geom, layers, visible_px, label
+    return person, geom, layers, inside, visible_px, label
 
 
 def _draw_person(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: int, split_id: int,
                  want_fall: bool, occlusion: np.ndarray, articulation: float | None, timer: _Timer, tries: int):
     """The draw loop of :func:`render_sample` from try ``tries``: a person (or
     none) whose label is the one wanted, by the pixel half of the rule;
-    ``(person, geom, layers, visible_px, label, tries)``."""
+    ``(person, geom, layers, inside, visible_px, label, tries)`` (``inside``:
+    :func:`_pose_and_render`'s)."""
     mc = cfg.motion
-    person, geom, layers, phen = None, None, None, None
+    person, geom, layers, inside, phen = None, None, None, None, None
     label, visible_px = 0, 0
     while True:
         tries += 1
         kind = draw_kind(rng, want_fall, mc.fall_kinds, mc.no_fall_kinds, mc.empty_ratio)
         if kind == "empty":
-            person, geom, layers = None, None, None
+            person, geom, layers, inside = None, None, None, None
             break
         if phen is None:
             phen = draw_phenotype(cfg, st, rng, seed, split_id)
@@ -715,8 +724,8 @@ def _draw_person(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: i
             # to blame) before paying for skinning and rendering.
             timer.lap("motion_and_body")
             continue
-        person, geom, layers, visible_px, label = _pose_and_render(cfg, st, kind, phen, motion, articulation,
-                                                                   occlusion, rng, timer)
+        person, geom, layers, inside, visible_px, label = _pose_and_render(cfg, st, kind, phen, motion,
+                                                                           articulation, occlusion, rng, timer)
         windows = 1
         while (want_fall and label == 0 and motion.phase == "after_entry"
                and windows < cfg.dataset.after_entry_windows and tries < cfg.dataset.max_resample):
@@ -728,8 +737,8 @@ def _draw_person(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: i
             if fall_unseen(motion, cfg.scene.drop_m):
                 timer.lap("motion_and_body")
                 continue
-            person, geom, layers, visible_px, label = _pose_and_render(cfg, st, kind, phen, motion, articulation,
-                                                                       occlusion, rng, timer)
+            person, geom, layers, inside, visible_px, label = _pose_and_render(cfg, st, kind, phen, motion,
+                                                                               articulation, occlusion, rng, timer)
         if not want_fall or label == 1:
             break
         phen = None  # too small or hidden to see: the next try draws another body too
@@ -738,7 +747,7 @@ def _draw_person(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: i
                 f"no visible fall after {tries} draws (dataset.max_resample): check warp.polygon against "
                 "scene.quay_y_range and the camera"
             )
-    return person, geom, layers, visible_px, label, tries
+    return person, geom, layers, inside, visible_px, label, tries
 
 
 def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: int, keep_full: bool = False,
@@ -786,8 +795,8 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
 
     tries = 0
     while True:
-        person, geom, layers, visible_px, label, tries = _draw_person(cfg, st, rng, seed, split_id, want_fall,
-                                                                      occlusion, articulation, timer, tries)
+        person, geom, layers, inside, visible_px, label, tries = _draw_person(
+            cfg, st, rng, seed, split_id, want_fall, occlusion, articulation, timer, tries)
         crowd = [] if person is None else [person, *draw_bystanders(cfg, st, rng, seed, split_id)]
         drawn = crowd_layers(cfg, st, crowd, layers, occlusion, rng) if len(crowd) > 1 else layers
         mask = layers.mask if layers is not None else np.zeros((t, h, w), np.float32)
@@ -800,7 +809,7 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
             comp_np = composite_person(cfg, st, frames, drawn, rng, seed, timer, cond=cond, looks=looks,
                                        t_wets=t_wets, n_people=len(crowd), gain_scale=gain_scale)
         # Before reflections and ripples: what the person's own pixels show.
-        contrast = water_contrast(comp_np, frames, mask, st, cfg) if visible_px else 0.0
+        contrast = water_contrast(comp_np, frames, inside, st, cfg) if visible_px else 0.0
         if not (want_fall and contrast < cfg.dataset.min_visible_contrast):
             break
         # Enough pixels, too faint to tell from the background after shading, blur, noise, JPEG and the
