@@ -1,5 +1,6 @@
 """Sensitivity of detectors on the hard fall subsets of the synthetic test
-split: falls seen seconds after entry and cold mannequins, on the same clips
+split: falls seen seconds after entry, cold mannequins and the default fall
+mix (``all_falls``), on the same clips
 for every checkpoint, broken down by how much of the body the clip shows
 (the label's visible pixels, ``dataset.min_visible_px`` = 12 at the floor) and
 by fall kind, and by how strongly it shows (the sample's ``visible_contrast``:
@@ -12,7 +13,7 @@ Writes benchmarks/results/fall_subsets.json.
 The clips come from the first checkpoint's config with the subset's
 overrides (``after_entry``: ``motion.after_entry_weight=1.0
 motion.fall_ratio=1.0``; ``mannequin``: ``people.mannequin_ratio=1.0
-motion.fall_ratio=1.0``), the same overrides ``evaluate.py --synthetic-test``
+motion.fall_ratio=1.0``; ``all_falls``: ``motion.fall_ratio=1.0``), the same overrides ``evaluate.py --synthetic-test``
 takes; a clip counts as found when its fall probability is >= 0.5 (the
 argmax of two classes, as the trainer's accuracy).
 """

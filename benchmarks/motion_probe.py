@@ -21,7 +21,7 @@ that the detector learnt "an edge that moves is a fall".
 
 Usage::
 
-    python benchmarks/motion_probe.py [--checkpoint runs/quick/best.pt] [--stills DIR]
+    python benchmarks/motion_probe.py [--checkpoint runs/quick/last.pt] [--stills DIR]
 
 Without ``--checkpoint`` it takes the newest ``runs/*/best.pt``. Prints a
 table of fall probabilities (frame x condition) and writes

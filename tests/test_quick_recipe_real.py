@@ -10,7 +10,7 @@ motion.empty_ratio=1): every positive is a false alarm.
 import pytest
 
 from thermalsynth_torch import load_config
-from thermalsynth_torch.checkpoint import load_detector
+from thermalsynth_torch.checkpoint import load_detector, read_checkpoint
 from thermalsynth_torch.realeval import evaluate_real_backgrounds
 
 from conftest import REPO
@@ -28,6 +28,10 @@ MAX_FALSE_ALARM_RATE = {"still": 0.05, "shaken": 0.15}
 @pytest.mark.skipif(not (LTD.is_dir() and CHECKPOINT.is_file()),
                     reason=f"needs ../shared/data/ltd and {CHECKPOINT} (train.py --config configs/quick.yaml)")
 def test_quick_recipe_false_alarms_on_empty_real_water():
+    ck = read_checkpoint(CHECKPOINT)
+    if QUICK.train.test_checkpoint == "last" and (ck["epoch"] < QUICK.train.epochs or ck["step"] != 0):
+        # last.pt is also written by an interrupted run (Ctrl-C, --stop-after-steps): not the shipped model
+        pytest.skip(f"{CHECKPOINT} is of an unfinished run (epoch {ck['epoch']}, step {ck['step']})")
     ck = load_detector(CHECKPOINT, ["motion.fall_ratio=0", "motion.empty_ratio=1"], device="cpu")
     rep = evaluate_real_backgrounds(ck.model, ck.config, LTD, N_CLIPS, workers=2, device="cpu")
     for condition, bound in MAX_FALSE_ALARM_RATE.items():

@@ -16,7 +16,7 @@ from thermalsynth_torch.dataset import ThermalSynthDataset
 from thermalsynth_torch.sample import FallNotVisibleError, render_sample
 from thermalsynth_torch.warp import water_warp_opencv
 
-from conftest import LTD_DIR
+from conftest import LTD_DIR, REPO
 
 
 def test_visible_contrast_by_hand():
@@ -57,7 +57,7 @@ def stills(tmp_path_factory):
 def _falls(stills, contrast: float, n: int, extra=()):
     # Mannequins over real stills: the faintest falls of the stand-in. Nothing drawn after the person
     # (reflections, ripples, distractors, sensor), so the composite minus the still is the person alone.
-    cfg = load_config("configs/quick.yaml", [
+    cfg = load_config(REPO / "configs" / "quick.yaml", [
         "background.source=stills", f"background.path={stills}", "people.reflections=false",
         "ripples.enabled=false", "sensor.enabled=false", "distractors.gull_probability=0",
         "distractors.floating_probability=0", "distractors.boat_probability=0",

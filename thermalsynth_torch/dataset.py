@@ -28,7 +28,9 @@ itself, for loops (and frameworks such as Lightning) that never call
 Labels come from the geometry, not from the motion's name: a clip is a fall
 (1) when in some frame the body's centre of mass has left the quay (beyond
 the edge, below the quay level) *and* at least ``dataset.min_visible_px``
-person pixels are visible inside the warped water region. A fall motion whose
+person pixels are visible inside the warped water region (with
+``dataset.min_visible_contrast`` > 0, that many of them also changing the
+background by so many 8-bit levels once composited). A fall motion whose
 clip does not qualify is redrawn (same sample generator, bounded tries); a
 no-fall motion is 0. The README's "The Dataset" section has the whole rule.
 

@@ -743,8 +743,10 @@ def _draw_person(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: i
             break
         phen = None  # too small or hidden to see: the next try draws another body too
         if tries >= cfg.dataset.max_resample:
+            also = (f", faint ones redrawn too (dataset.min_visible_contrast = {cfg.dataset.min_visible_contrast}"
+                    " levels)" if cfg.dataset.min_visible_contrast > 0 else "")
             raise FallNotVisibleError(
-                f"no visible fall after {tries} draws (dataset.max_resample): check warp.polygon against "
+                f"no visible fall after {tries} draws (dataset.max_resample){also}: check warp.polygon against "
                 "scene.quay_y_range and the camera"
             )
     return person, geom, layers, inside, visible_px, label, tries
@@ -813,7 +815,7 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
         if not (want_fall and contrast < cfg.dataset.min_visible_contrast):
             break
         # Enough pixels, too faint to tell from the background after shading, blur, noise, JPEG and the
-        # screen: no fall to see. Redrawn like a fall too small to see; the background stays, so that
+        # composite: no fall to see. Redrawn like a fall too small to see; the background stays, so that
         # how bright it is says nothing about the label.
         if tries >= cfg.dataset.max_resample:
             raise FallNotVisibleError(

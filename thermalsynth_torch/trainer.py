@@ -916,7 +916,9 @@ class Trainer:
             return
         d.barrier()
         if not tested.is_file():
-            self.log.say(f"no {tested} (no epoch was validated): test skipped")
+            why = ("no epoch was validated" if tc.test_checkpoint == "best"
+                   else "no training step was saved in this train.out_dir")
+            self.log.say(f"no {tested} ({why}): test skipped")
             return
         ck = read_checkpoint(tested)
         self.model.backbone.load_state_dict(ck["model"])
@@ -945,6 +947,7 @@ class Trainer:
         warning line, when ``folder`` cannot be used: a configured folder a
         new user lacks must not fail a finished run)."""
         from .realeval import RealEvalError, evaluate_real_backgrounds, report_table
+        from .sample import FallNotVisibleError
 
         if not Path(folder).is_dir():
             self.log.say(f"eval.real_backgrounds: {folder} does not exist; real-background evaluation skipped")
@@ -953,7 +956,9 @@ class Trainer:
             rep = evaluate_real_backgrounds(self.model, self.cfg, folder, self.cfg.eval.real_samples,
                                             self.cfg.eval.threshold, workers=self.tc.num_workers,
                                             device=self.d.device)
-        except RealEvalError as e:
+        except (RealEvalError, FallNotVisibleError) as e:
+            # FallNotVisibleError: a real still too bright for dataset.min_visible_contrast (a still is
+            # never redrawn); the synthetic test metrics are written all the same.
             self.log.say(f"eval.real_backgrounds: {one_line(e)}; real-background evaluation skipped")
             return None
         self.log.say(report_table(rep).rstrip("\n"))

@@ -21,7 +21,7 @@ frame per axis).
 
 Usage::
 
-    OMP_NUM_THREADS=1 python tools/what_fires.py [--checkpoint runs/quick/best.pt]
+    OMP_NUM_THREADS=1 python tools/what_fires.py [--checkpoint runs/quick/last.pt]
 
 Writes ``docs/what_fires.json`` and ``docs/img/what_fires.png``.
 """
@@ -262,7 +262,7 @@ def picture(res: dict, path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--checkpoint", type=Path, default=ROOT / "runs" / "quick" / "best.pt")
+    ap.add_argument("--checkpoint", type=Path, default=ROOT / "runs" / "quick" / "last.pt")
     ap.add_argument("--stills", type=Path, default=STILLS)
     ap.add_argument("--out", type=Path, default=OUT_JSON)
     ap.add_argument("--png", type=Path, default=OUT_PNG)
