@@ -302,8 +302,9 @@ class DatasetConfig:
     min_visible_contrast: float = _f(0.0, ge=0.0, le=255.0,
                                      doc="8-bit levels by which min_visible_px of the person's warped pixels must "
                                          "change the background (post-processed and composited) in one frame for a "
-                                         "visible fall; 0: off, pixels alone (the paper's rule); faint falls are redrawn, so raise "
-                                         "max_resample with it (the shipped configs: 16 levels, 200 tries)")
+                                         "visible fall; 0: off, pixels alone (the paper's rule); faint falls are "
+                                         "redrawn, so raise max_resample with it (the shipped configs: 16 levels, "
+                                         "200 tries)")
     max_resample: int = _f(20, ge=1, le=1000, doc="tries to draw a fall that is visible before giving up")
     after_entry_windows: int = _f(1, ge=1, le=100,
                                   doc="frame windows of one after-entry fall tried (each a try of max_resample) "
