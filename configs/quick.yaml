@@ -1,4 +1,4 @@
-# Quick CPU run: 54 minutes on this session's 2-core CPU (about ten on a faster
+# Quick CPU run: 53-55 minutes on the 2-core development CPU (about ten on a faster
 # one with the earlier, simpler generator), clip generation included, then the
 # last epoch's model (train.test_checkpoint: last) is scored on 2,000 clips of
 # the synthetic test split.
@@ -45,7 +45,7 @@ train:
   max_passes: 8
   val_size: 512
   test_size: 2000
-  test_checkpoint: last   # the end of the onecycle schedule: 512 validation clips (+-1.2 points) could not tell the
+  test_checkpoint: last   # the end of the onecycle schedule: 512 validation clips (+-1.1 points) could not tell the
                           # two epochs apart and twice picked the half-trained epoch 0 (README, "Results on real frames")
   num_workers: 2
   device: auto

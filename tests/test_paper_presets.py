@@ -2,22 +2,31 @@
 was added to configs/default.yaml (sensor model, calibrated gain, contrast
 spread, 25 FPS water): all of it is off in the built-in defaults they take.
 
-The per-sample hashes below were recorded by tools/sample_hashes.py at commit
-249af8b (the restructured tree, before the stand-in), configs/paper_alexnet.yaml.
+tests/data/paper_alexnet.npz holds the first two samples of each split of
+configs/paper_alexnet.yaml as recorded by tests/record_reference.py at
+ed11230 (OpenCV 5.1), whose code gave the per-sample SHA-256 hashes recorded
+at 249af8b (the restructured tree, before the stand-in) on the machine of
+that time. Hashes hold on one CPU and library build only (this AMD AVX2
+machine did not reproduce them with any OpenCV 4.x or 5.x; 4.14 against 5.1
+moves the last bits too: conftest.REFERENCE_MEAN_LEVELS), so the samples are
+compared within that tolerance; a changed draw is tens of levels.
 """
-import hashlib
-
 import numpy as np
 import pytest
-import torch
 
 from thermalsynth_torch import ThermalSynthDataset, load_config
 
-RECORDED = {
-    "train": ["ded3cc631cb5641b", "eb65ad5ef5214c0d", "7912e07d57d70679"],
-    "val": ["da806b7071c47f72", "d13a9dec97d294a5", "33c059e769200118"],
-    "test": ["453dfade0e736de0", "d6196e479cc4cb5f", "8a9c8dddfc6b6b3c"],
-}
+from conftest import REPO, reference_mismatches, sample_clips
+
+REFERENCE = REPO / "tests" / "data" / "paper_alexnet.npz"
+PER_SPLIT = 2
+
+
+def _paper_clips(name: str) -> tuple[np.ndarray, np.ndarray]:
+    cfg = load_config(name)
+    clips, labels = zip(*(sample_clips(ThermalSynthDataset(cfg, split=s, num_samples=PER_SPLIT), PER_SPLIT)
+                          for s in ("train", "val", "test")), strict=True)
+    return np.concatenate(clips), np.concatenate(labels)
 
 
 @pytest.mark.parametrize("name", ["paper_alexnet", "paper_resnet18"])
@@ -25,17 +34,13 @@ def test_paper_presets_unchanged(name: str) -> None:
     cfg = load_config(name)
     assert not cfg.sensor.enabled and cfg.shader.gain == 0.05 and cfg.shader.level == 20.0
     assert cfg.people.contrast_range == (1.0, 1.0) and cfg.background.frame_interval_s == 1.0
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        for split, want in RECORDED.items():
-            ds = ThermalSynthDataset(cfg, split=split, num_samples=len(want))
-            got = []
-            for i in range(len(want)):
-                clip, label = ds.sample(i)
-                h = hashlib.sha256(np.ascontiguousarray(clip.numpy(), dtype=np.float32).tobytes())
-                h.update(np.int64(label).tobytes())
-                got.append(h.hexdigest()[:16])
-            assert got == want, split
-    finally:
-        torch.set_num_threads(threads)
+    clips, labels = _paper_clips(name)
+    assert reference_mismatches(clips, labels, REFERENCE) == []
+
+
+def test_reference_comparison_sees_another_draw() -> None:
+    # The tolerance lets float noise through, not another sample: the same clips shifted by one index
+    # (another background, person and noise) fail on every clip.
+    clips, labels = _paper_clips("paper_alexnet")
+    bad = reference_mismatches(np.roll(clips, 1, axis=0), labels, REFERENCE)
+    assert sum("mean |difference|" in b for b in bad) == len(clips)

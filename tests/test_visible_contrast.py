@@ -16,7 +16,7 @@ from thermalsynth_torch.dataset import ThermalSynthDataset
 from thermalsynth_torch.sample import FallNotVisibleError, render_sample
 from thermalsynth_torch.warp import water_warp_opencv
 
-from conftest import LTD_DIR, REPO
+from conftest import LTD_DIR, REPO, reference_mismatches, sample_clips
 
 
 def test_visible_contrast_by_hand():
@@ -103,3 +103,15 @@ def test_falls_stand_out_by_the_configured_levels(stills):
 def test_a_fall_that_cannot_show_is_a_clear_error(stills):
     with pytest.raises(FallNotVisibleError, match="min_visible_contrast"):
         _falls(stills, 255.0, 1, ["dataset.max_resample=3"])
+
+
+def test_rule_off_streams_the_samples_from_before_it():
+    # tests/data/default_falls_before_contrast_rule.npz: the first 4 test-split falls of configs/default.yaml
+    # recorded by tests/record_reference.py at ed11230, before the rule (its max_resample was 100). With the rule
+    # off the redraw loop, the extracted person draw and the contrast measurement draw nothing and change nothing.
+    # The four hold mannequins, bystanders and falls redrawn up to 10 times (and the per-sample hashes of the
+    # first 8 falls, here and at ed11230, were equal on one machine).
+    cfg = load_config(REPO / "configs" / "default.yaml", ["motion.fall_ratio=1.0", "dataset.min_visible_contrast=0",
+                                                           "dataset.max_resample=100"])
+    clips, labels = sample_clips(ThermalSynthDataset(cfg, split="test", num_samples=4), 4)
+    assert reference_mismatches(clips, labels, REPO / "tests" / "data" / "default_falls_before_contrast_rule.npz") == []

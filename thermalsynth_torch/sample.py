@@ -453,11 +453,6 @@ def water_mask(layers: PersonLayers, st: WorkerState, cfg: Config) -> np.ndarray
     return _warp_frames(layers.mask, st, cfg) > 0.5
 
 
-def visible_water_px(layers: PersonLayers, st: WorkerState, cfg: Config) -> int:
-    """Most person pixels inside the warped water region in any one frame."""
-    return int(water_mask(layers, st, cfg).sum(axis=(1, 2)).max())
-
-
 def water_contrast(comp: np.ndarray, frames: np.ndarray, inside: np.ndarray, st: WorkerState, cfg: Config) -> float:
     """How strongly ``dataset.min_visible_px`` of the person's pixels show in
     the warped water region in one frame, 8-bit levels
