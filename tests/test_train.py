@@ -422,3 +422,25 @@ def test_resume_sees_the_moved_small_cnn_as_the_same_model(tmp_path):
     assert cfg.train.model == "thermalsynth_torch.models:small_cnn"
     with pytest.raises(T.SetupError, match="train.model"):
         T.resolve_config(T.parse_args(["--resume", str(ck), "train.model=resnet18"]))
+
+
+def test_a_still_too_bright_for_the_contrast_rule_skips_the_real_scoring(tmp_path, monkeypatch):
+    # A real still is never redrawn, so with dataset.min_visible_contrast a bright one can make every fall
+    # too faint to count: the real-background scoring gives up (FallNotVisibleError, raised where it would be,
+    # inside evaluate_real_backgrounds) and says so in one line instead of failing the finished run.
+    import types
+
+    from thermalsynth_torch import realeval
+    from thermalsynth_torch.sample import FallNotVisibleError
+    from thermalsynth_torch.trainer import Trainer
+
+    def too_faint(*_a, **_k):
+        raise FallNotVisibleError("no fall showing dataset.min_visible_contrast = 16.0 levels after 200 draws")
+
+    monkeypatch.setattr(realeval, "evaluate_real_backgrounds", too_faint)
+    said: list[str] = []
+    cfg = load_config(None)
+    fake = types.SimpleNamespace(log=types.SimpleNamespace(say=said.append), cfg=cfg, tc=cfg.train, model=None,
+                                 d=types.SimpleNamespace(device="cpu"))
+    assert Trainer.real_background_test(fake, str(tmp_path)) is None
+    assert len(said) == 1 and "min_visible_contrast" in said[0] and "skipped" in said[0]
