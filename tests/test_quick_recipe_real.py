@@ -20,8 +20,9 @@ QUICK = load_config(REPO / "configs" / "quick.yaml")
 CHECKPOINT = REPO / QUICK.train.out_dir / f"{QUICK.train.test_checkpoint}.pt"
 N_CLIPS = 96
 # Measured on 1,000 test clips (97 empty, distractors included): still 1.0 %, shaken 3.1 % (the contrast rule,
-# the last model), 2.1 % and 8.2 % in its blind rerun on another machine; before it 2.1 % and 1.0 % (passes:
-# auto; with 4 fixed passes 1.0 % and 2.1 %; the recipe before the stand-in: 0 % and 5.2 %).
+# the last model), 2.1 % and 8.2 % in its blind rerun on another machine, 1.0 % and 1.0 % in a third; before it
+# 2.1 % and 1.0 % (passes: auto; with 4 fixed passes 1.0 % and 2.1 %; the recipe before the stand-in: 0 % and
+# 5.2 %).
 MAX_FALSE_ALARM_RATE = {"still": 0.05, "shaken": 0.15}
 
 
