@@ -21,6 +21,16 @@ def sample_clips(ds, n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.stack([c.numpy() for c, _ in got]), np.array([int(y) for _, y in got], np.int64)
 
 
+def split_clips(cfg, splits, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`sample_clips` of the first ``n`` samples of each split in
+    ``splits`` (names of ``dataset.SPLITS``), concatenated in that order."""
+    from thermalsynth_torch.dataset import ThermalSynthDataset
+
+    clips, labels = zip(*(sample_clips(ThermalSynthDataset(cfg, split=s, num_samples=n), n) for s in splits),
+                        strict=True)
+    return np.concatenate(clips), np.concatenate(labels)
+
+
 REFERENCE_MEAN_LEVELS = 1.0
 REFERENCE_P99_LEVELS = 4.0
 """How far a sample may stray from its recorded reference, 8-bit levels (mean

@@ -21,9 +21,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np  # noqa: E402
 
-from thermalsynth_torch import ThermalSynthDataset, load_config  # noqa: E402
+from thermalsynth_torch import load_config  # noqa: E402
 
-from conftest import sample_clips  # noqa: E402
+from conftest import split_clips  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -36,13 +36,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args(argv)
     cfg = load_config(args.config, args.overrides)
-    clips, labels = zip(*(sample_clips(ThermalSynthDataset(cfg, split=s, num_samples=args.n), args.n)
-                          for s in args.split), strict=True)
-    levels = np.round(np.clip(np.concatenate(clips), 0.0, 1.0) * 255.0).astype(np.uint8)
+    clips, labels = split_clips(cfg, args.split, args.n)
+    levels = np.round(np.clip(clips, 0.0, 1.0) * 255.0).astype(np.uint8)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(args.out, clips=levels, labels=np.concatenate(labels), splits=np.repeat(args.split, args.n),
+    np.savez_compressed(args.out, clips=levels, labels=labels, splits=np.repeat(args.split, args.n),
                         config=args.config_name or args.config, overrides=np.array(args.overrides, dtype=str))
-    print(f"{args.out}: {len(levels)} clips, labels {np.concatenate(labels).tolist()}, "
+    print(f"{args.out}: {len(levels)} clips, labels {labels.tolist()}, "
           f"{args.out.stat().st_size / 1024:.0f} KiB")
     return 0
 

@@ -14,19 +14,16 @@ compared within that tolerance; a changed draw is tens of levels.
 import numpy as np
 import pytest
 
-from thermalsynth_torch import ThermalSynthDataset, load_config
+from thermalsynth_torch import load_config
 
-from conftest import REPO, reference_mismatches, sample_clips
+from conftest import REPO, reference_mismatches, split_clips
 
 REFERENCE = REPO / "tests" / "data" / "paper_alexnet.npz"
 PER_SPLIT = 2
 
 
 def _paper_clips(name: str) -> tuple[np.ndarray, np.ndarray]:
-    cfg = load_config(name)
-    clips, labels = zip(*(sample_clips(ThermalSynthDataset(cfg, split=s, num_samples=PER_SPLIT), PER_SPLIT)
-                          for s in ("train", "val", "test")), strict=True)
-    return np.concatenate(clips), np.concatenate(labels)
+    return split_clips(load_config(name), ("train", "val", "test"), PER_SPLIT)
 
 
 @pytest.mark.parametrize("name", ["paper_alexnet", "paper_resnet18"])
