@@ -157,6 +157,74 @@ def test_after_entry_windows_keep_clips_visible_falls_and_reproducible():
         assert MotionParams.AFTER_ENTRY_MIN_S - 1e-9 <= first <= cfg.motion.after_entry_s[1]
 
 
+def test_keep_fall_phase_redraws_a_fall_in_the_phase_of_its_first_draw(monkeypatch):
+    import thermalsynth_torch.sample as sample_module
+
+    drawn: list[list[str]] = []
+    forced: list[list[str | None]] = []  # the phase each fall draw was asked for
+    real = sample_module.sample_motion
+
+    def spy(kind, rng, params=None, n_frames=3, body_height_m=1.75, *, phase=None):
+        clip = real(kind, rng, params, n_frames, body_height_m, phase=phase)
+        if clip.phase is not None:  # a fall's draw (bystanders have none)
+            drawn[-1].append(clip.phase)
+            forced[-1].append(phase)
+        return clip
+
+    monkeypatch.setattr(sample_module, "sample_motion", spy)
+    phases = {}
+    for keep in (False, True):
+        cfg = load_config(None, ["motion.after_entry_weight=0.5", "motion.fall_ratio=1.0", "background.n_clips=2",
+                                 "dataset.max_resample=100", f"dataset.keep_fall_phase={str(keep).lower()}"])
+        ds = ThermalSynthDataset(cfg, split="train", return_meta=True)
+        phases[keep] = []
+        for i in range(6):
+            drawn.append([])
+            forced.append([])
+            _, label, meta = ds.sample(i)
+            assert int(label) == 1 and meta["phase"] == drawn[-1][-1]
+            phases[keep].append(drawn[-1])
+            if keep:  # kept up to half of max_resample (100) tries, none of these samples needs more
+                assert len(forced[-1]) <= 50 and forced[-1][1:] == [drawn[-1][0]] * (len(forced[-1]) - 1)
+            else:
+                assert set(forced[-1]) == {None}
+    # Without it an invisible after-entry fall is redrawn as any phase: some sample switches phase
+    # (the after-entry draws of these seeds are mostly not visible).
+    assert any(len(set(p)) > 1 for p in phases[False])
+    # With it every redraw keeps the first draw's phase, and the first draws are those drawn without it.
+    assert all(len(set(p)) == 1 for p in phases[True])
+    assert [p[0] for p in phases[True]] == [p[0] for p in phases[False]]
+    assert any(p[0] == "after_entry" and len(p) > 1 for p in phases[True])
+
+
+def test_keep_fall_phase_draws_the_phase_anew_after_half_the_tries(monkeypatch):
+    """A phase that cannot show (here: after entry, whose 12 px are rare) stops being kept at
+    max_resample // 2 tries, so the sample ends in another phase instead of giving up."""
+    import thermalsynth_torch.sample as sample_module
+
+    forced: list[str | None] = []
+    real = sample_module.sample_motion
+
+    def spy(kind, rng, params=None, n_frames=3, body_height_m=1.75, *, phase=None):
+        clip = real(kind, rng, params, n_frames, body_height_m, phase=phase)
+        forced.append(phase)
+        return clip
+
+    monkeypatch.setattr(sample_module, "sample_motion", spy)
+    cfg = load_config(None, ["motion.after_entry_weight=0.5", "motion.fall_ratio=1.0", "background.n_clips=2",
+                             "dataset.max_resample=8", "dataset.keep_fall_phase=true", "people.bystander_ratio=0"])
+    ds = ThermalSynthDataset(cfg, split="train", return_meta=True)
+    released = 0
+    for i in range(12):
+        forced.clear()
+        _, label, meta = ds.sample(i)
+        assert int(label) == 1
+        # tries 2..max_resample // 2 ask for the first phase, later ones for none
+        assert all(f is not None for f in forced[1:4]) and all(f is None for f in forced[4:])
+        released += len(forced) > 4
+    assert released, "no sample of these seeds needed more than half the tries"
+
+
 # --------------------------------------------------------------------------- published intervals
 
 

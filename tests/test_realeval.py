@@ -80,7 +80,7 @@ def by_hand(tmp_path_factory):
         clips[c] = []
         for i in range(N):
             clip, label, meta = ds.sample(i)
-            clips[c].append((clip.numpy(), int(label), meta["kind"], meta["background_id"]))
+            clips[c].append((clip.numpy(), int(label), meta["kind"], meta["background_id"], meta["phase"]))
     means = np.array([rule_mean(x) for c in CONDITIONS for x, *_ in clips[c]])
     s = np.sort(means)
     gaps = np.diff(s)[N // 2: 3 * N // 2]  # the widest gap in the middle half
@@ -97,17 +97,18 @@ def by_hand(tmp_path_factory):
 def hand_report(rows, thr):
     """Confusion matrix, empty-water false alarms and per-group (n, correct) by hand."""
     cm = np.zeros((2, 2), np.int64)
-    fa, n_empty, per_bg, per_kind = 0, 0, {}, {}
-    for clip, label, kind, bg in rows:
+    fa, n_empty, per_bg, per_kind, per_phase = 0, 0, {}, {}, {}
+    for clip, label, kind, bg, phase in rows:
         pred = int(rule_mean(clip) >= thr)
         cm[label, pred] += 1
         if kind == "empty":
             n_empty += 1
             fa += pred
-        for d, key in ((per_bg, bg), (per_kind, kind)):
+        for d, key in ((per_bg, bg), (per_kind, kind), (per_phase, phase)):
             n, ok = d.get(key, (0, 0))
             d[key] = (n + 1, ok + int(pred == label))
-    return cm, fa, n_empty, per_bg, per_kind
+    per_phase.pop("", None)  # not a fall
+    return cm, fa, n_empty, per_bg, per_kind, per_phase
 
 
 def test_report_equals_the_rule_applied_by_hand(by_hand, capsys):
@@ -120,7 +121,7 @@ def test_report_equals_the_rule_applied_by_hand(by_hand, capsys):
     assert rep["n_samples"] == N and rep["threshold"] == 0.5 and list(rep["conditions"]) == list(CONDITIONS)
     assert rep["backgrounds"] == ["stills/harbour_a", "stills/harbour_b"]
     for c, res in rep["conditions"].items():
-        cm, fa, n_empty, per_bg, per_kind = hand_report(by_hand["clips"][c], by_hand["threshold"])
+        cm, fa, n_empty, per_bg, per_kind, per_phase = hand_report(by_hand["clips"][c], by_hand["threshold"])
         assert 0 < cm[:, 1].sum() < N and 0 < cm[1].sum() < N, "the rule must predict, and the clips hold, both"
         m = res["metrics"]
         assert m["confusion_matrix"] == cm.tolist(), c
@@ -129,6 +130,10 @@ def test_report_equals_the_rule_applied_by_hand(by_hand, capsys):
         assert res["false_alarm_empty"] == {"n": n_empty, "false_alarms": fa, "rate": fa / n_empty}
         assert {b: (r["n"], r["tp"] + r["tn"]) for b, r in res["per_background"].items()} == per_bg
         assert {k: (r["n"], r["n_correct"]) for k, r in res["per_kind"].items()} == per_kind
+        assert {k: (r["n"], r["n_correct"]) for k, r in res["per_phase"].items()} == per_phase
+        # every fall clip has its phase, every other none: the phases count the falls
+        assert sum(r["n"] for r in res["per_phase"].values()) == m["tp"] + m["fn"] > 0
+        assert set(res["per_phase"]) <= {"mid_air", "splash", "after_entry"}
         # The breakdowns add up to the whole.
         for part in (res["per_background"], res["per_kind"]):
             assert sum(r["n"] for r in part.values()) == m["n"] == N
@@ -142,20 +147,22 @@ def test_report_equals_the_rule_applied_by_hand(by_hand, capsys):
     assert kinds[0] == kinds[1]
     table = (out / "real_backgrounds.md").read_text()
     assert table in printed
-    for name in [*rep["backgrounds"], *rep["conditions"]["still"]["per_kind"], *CONDITIONS]:
+    for name in [*rep["backgrounds"], *rep["conditions"]["still"]["per_kind"], *CONDITIONS,
+                 *rep["conditions"]["still"]["per_phase"]]:
         assert f"| {name} |" in table
 
 
 def test_still_frames_are_one_still_and_shaken_ones_move(by_hand):
-    empty = {c: [x for x, _, kind, _ in rows if kind == "empty"] for c, rows in by_hand["clips"].items()}
+    empty = {c: [x for x, _, kind, *_ in rows if kind == "empty"] for c, rows in by_hand["clips"].items()}
     assert empty["still"] and len(empty["still"]) == len(empty["shaken"])
     for still, shaken in zip(empty["still"], empty["shaken"], strict=True):
         assert all(np.array_equal(still[0], f) for f in still[1:])
         assert not np.array_equal(shaken[0], shaken[1]) and not np.array_equal(shaken[1], shaken[2])
         # A sub-pixel shake of the same still: small changes, the same picture.
         assert 0.0 < np.abs(shaken - still).mean() < 8.0 / 255.0
-    # Labels and kinds do not depend on the condition.
-    assert [r[1:3] for r in by_hand["clips"]["still"]] == [r[1:3] for r in by_hand["clips"]["shaken"]]
+    # Labels, kinds and phases do not depend on the condition.
+    same = [[(r[1], r[2], r[4]) for r in by_hand["clips"][c]] for c in ("still", "shaken")]
+    assert same[0] == same[1]
 
 
 def test_missing_or_empty_folder_is_one_line_naming_it(by_hand, tmp_path, capsys):

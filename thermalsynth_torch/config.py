@@ -310,6 +310,13 @@ class DatasetConfig:
                                   doc="frame windows of one after-entry fall tried (each a try of max_resample) "
                                       "before a new fall is drawn when the body is not visible enough; 1: "
                                       "every try a new fall")
+    keep_fall_phase: bool = _f(False, doc="a fall redrawn because it is not visible (too small, hidden, faint) "
+                                          "keeps the phase of its first draw, so that the clips deliver the "
+                                          "phase shares drawn (motion.after_entry_weight of the falls after "
+                                          "entry), for the first half of max_resample tries (then drawn anew: "
+                                          "a phase that cannot show against this background); false: every try "
+                                          "draws its phase anew, and the phases seen least often (after entry) "
+                                          "are delivered less often than drawn")
     background_cache: int = _f(256, ge=0, le=100000,
                                doc="background clips kept per worker (LRU; 256 procedural clips ~ 85 MB)")
     epoch_size: int = _f(138000, ge=1, doc="samples per epoch (paper: 69,000 per class)")

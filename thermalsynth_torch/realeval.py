@@ -26,8 +26,9 @@ Each condition reports the metrics layout of
 :func:`~thermalsynth_torch.metrics.metrics_from_confusion` (decisions
 ``fall probability >= threshold``), the false-alarm rate on empty water
 (``kind == "empty"``: no person in the clip), and breakdowns per background
-(``background_id``) and per motion kind; the breakdowns' counts sum to the
-total.
+(``background_id``) and per motion kind, whose counts sum to the total,
+and the fall clips per fall phase (mid-air, splash, after entry: the share
+of each found, its sensitivity).
 
 Entry points: ``evaluate.py --real-backgrounds DIR`` and, at the end of
 training, config ``eval.real_backgrounds``.
@@ -49,6 +50,7 @@ from .config import Config, ConfigError, config_from_dict
 from .dataset import ThermalSynthDataset
 from .evaluate import score_batches
 from .metrics import binary_metrics, confusion_matrix, metrics_from_confusion, nan_to_none, percent, predict
+from .motion import FALL_PHASES
 from .trainer import torch_threads
 
 SHAKE: dict[str, Any] = {
@@ -97,7 +99,7 @@ def condition_config(cfg: Config, folder: str | os.PathLike, condition: str) -> 
 
 class _MetaStream(ThermalSynthDataset):
     """The split's first ``num_samples`` samples as ``(clip, label, index,
-    kind, background_id)``: the two meta fields the breakdowns need (the
+    kind, background_id, phase)``: the meta fields the breakdowns need (the
     whole meta holds full-frame masks, too much to send from the workers)."""
 
     def __iter__(self) -> Iterator[tuple]:
@@ -105,7 +107,7 @@ class _MetaStream(ThermalSynthDataset):
         wid, nw = (info.id, info.num_workers) if info is not None else (0, 1)
         for i in self.indices(wid, nw):
             clip, label, meta = self.sample(i)
-            yield clip, label, i, meta["kind"], meta["background_id"]
+            yield clip, label, i, meta["kind"], meta["background_id"], meta["phase"]
 
 
 def _one_thread(_worker_id: int) -> None:
@@ -123,6 +125,7 @@ class ClipScores:
     scores: np.ndarray  # float64 (N,), fall probability
     kinds: list[str]
     backgrounds: list[str]
+    phases: list[str]  # a fall's phase (motion.FALL_PHASES), "" for every other kind
 
 
 def score_clips(model: torch.nn.Module, cfg: Config, n: int, batch_size: int, workers: int,
@@ -134,7 +137,7 @@ def score_clips(model: torch.nn.Module, cfg: Config, n: int, batch_size: int, wo
     ds = _MetaStream(cfg, split="test", num_samples=n, return_meta=True, block=batch_size, rank=0, world=1)
     loader = DataLoader(ds, batch_size=batch_size, num_workers=workers, worker_init_fn=_one_thread,
                         multiprocessing_context="fork" if workers > 0 else None)
-    meta: dict[int, tuple[str, str]] = {}
+    meta: dict[int, tuple[str, str, str]] = {}
 
     def batches() -> Iterator[tuple[torch.Tensor, list[int], list[str]]]:
         it = iter(loader)
@@ -143,8 +146,8 @@ def score_clips(model: torch.nn.Module, cfg: Config, n: int, batch_size: int, wo
                 batch = next(it, None)  # rendered here without workers
             if batch is None:
                 return
-            x, y, i, k, b = batch
-            meta.update(zip(i.tolist(), zip(k, b, strict=True), strict=True))
+            x, y, i, k, b, ph = batch
+            meta.update(zip(i.tolist(), zip(k, b, ph, strict=True), strict=True))
             yield x, y.tolist(), [str(v) for v in i.tolist()]
 
     was_training = model.training
@@ -156,7 +159,7 @@ def score_clips(model: torch.nn.Module, cfg: Config, n: int, batch_size: int, wo
     index = np.asarray([int(v) for v in sc.idents], np.int64)
     order = np.argsort(index, kind="stable")
     return ClipScores(index[order], sc.labels[order], sc.scores[order],
-                      [meta[int(j)][0] for j in index[order]], [meta[int(j)][1] for j in index[order]])
+                      *([meta[int(j)][f] for j in index[order]] for f in range(3)))
 
 
 # --------------------------------------------------------------------------- report
@@ -172,7 +175,9 @@ def _group(labels: np.ndarray, pred: np.ndarray) -> dict:
 
 def condition_report(cs: ClipScores, threshold: float) -> dict:
     """What one condition reports (module docstring): ``metrics``,
-    ``false_alarm_empty``, ``per_background``, ``per_kind``."""
+    ``false_alarm_empty``, ``per_background``, ``per_kind`` and
+    ``per_phase`` (the fall clips by the phase their frames show: every one
+    is labelled a fall, so its ``accuracy`` is the phase's sensitivity)."""
     pred = predict(cs.scores, threshold)
     kinds, bgs = np.asarray(cs.kinds, dtype=object), np.asarray(cs.backgrounds, dtype=object)
     empty = kinds == "empty"
@@ -188,12 +193,15 @@ def condition_report(cs: ClipScores, threshold: float) -> dict:
     for k in sorted(set(cs.kinds)):
         sel = kinds == k
         per_kind[k] = {"label": int(cs.labels[sel][0]), **_group(cs.labels[sel], pred[sel])}
+    phases = np.asarray(cs.phases, dtype=object)
+    per_phase = {p: _group(cs.labels[phases == p], pred[phases == p]) for p in FALL_PHASES if (phases == p).any()}
     return nan_to_none({
         "metrics": binary_metrics(cs.labels, cs.scores, threshold),
         "false_alarm_empty": {"n": int(empty.sum()), "false_alarms": fa,
                               "rate": fa / int(empty.sum()) if empty.any() else None},
         "per_background": per_bg,
         "per_kind": per_kind,
+        "per_phase": per_phase,
     })
 
 
@@ -228,8 +236,8 @@ def _pct(v: float | None) -> str:
 
 
 def report_table(rep: Mapping[str, Any]) -> str:
-    """The report as Markdown tables: overall, per background and per motion
-    kind, both conditions side by side (rates in %)."""
+    """The report as Markdown tables: overall, per background, per motion
+    kind and per fall phase, both conditions side by side (rates in %)."""
     conds = list(rep["conditions"])
     cs = rep["conditions"]
     out = [f"Real backgrounds {rep['folder']}: the first {rep['n_samples']} clips of the test split on "
@@ -254,6 +262,11 @@ def report_table(rep: Mapping[str, Any]) -> str:
         rows = [cs[c]["per_kind"][k] for c in conds]
         cells = [_pct(r["predicted_fall_rate"]) for r in rows] + [_pct(r["accuracy"]) for r in rows]
         out.append(f"| {k} | {rows[0]['label']} | {rows[0]['n']} | " + " | ".join(cells) + " |")
+    out += ["", "| fall phase | n | " + " | ".join(f"{c} found" for c in conds) + " |",
+            "| --- | ---: |" + " ---: |" * len(conds)]
+    for ph in cs[conds[0]]["per_phase"]:
+        rows = [cs[c]["per_phase"][ph] for c in conds]
+        out.append(f"| {ph} | {rows[0]['n']} | " + " | ".join(_pct(r["accuracy"]) for r in rows) + " |")
     return "\n".join(out) + "\n"
 
 

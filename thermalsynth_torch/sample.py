@@ -170,9 +170,12 @@ def motion_params(cfg: Config) -> MotionParams:
     return MotionParams.from_config(cfg.motion, cfg.scene, fall_phase_weights=FALL_PHASE_WEIGHTS)
 
 
-def draw_motion(cfg: Config, rng: np.random.Generator, kind: str, phen: Phenotype) -> MotionClip:
-    """The motion of one person ``phen`` (cheap: no skinning yet)."""
-    return sample_motion(kind, rng, motion_params(cfg), cfg.clip.n_frames, phen.height_m)
+def draw_motion(cfg: Config, rng: np.random.Generator, kind: str, phen: Phenotype,
+                phase: str | None = None) -> MotionClip:
+    """The motion of one person ``phen`` (cheap: no skinning yet); ``phase``
+    forces a fall's phase (:data:`~thermalsynth_torch.motion.FALL_PHASES`;
+    None: drawn from the phase weights)."""
+    return sample_motion(kind, rng, motion_params(cfg), cfg.clip.n_frames, phen.height_m, phase=phase)
 
 
 SUBMERGED_MARGIN_M = 0.25
@@ -600,7 +603,9 @@ class SampleMeta:
     thermal conditions, degrees C (``people.preset: insulated``; NaN
     otherwise); ``n_bystanders`` the other people drawn with the main one
     (``people.bystander_ratio``); ``distractors`` the hard negatives per kind
-    (``thermalsynth_torch.distractors``). The dataset sets ``seed`` (the
+    (``thermalsynth_torch.distractors``); ``phase`` the fall phase the
+    frames show (:data:`~thermalsynth_torch.motion.FALL_PHASES`: ``mid_air``,
+    ``splash``, ``after_entry``; ``""`` for every other kind). The dataset sets ``seed`` (the
     generator's entropy ``[seed, split_id, index]``) and ``index``.
     """
 
@@ -625,6 +630,7 @@ class SampleMeta:
     water_c: float = math.nan
     n_bystanders: int = 0
     distractors: dict[str, int] = dataclasses.field(default_factory=dict)
+    phase: str = ""
 
     def as_dict(self) -> dict[str, Any]:
         """The fields as a dict that ``torch.utils.data.default_collate`` batches.
@@ -640,7 +646,7 @@ class SampleMeta:
         not set by the dataset. ``timings_ms`` holds every stage. ``sensor`` the
         sensor draws (:class:`~thermalsynth_torch.sensor.SensorParams`; the
         identity when the sensor model is off). ``mannequin`` False, ``air_c``
-        and ``water_c`` NaN unless ``people.preset`` is ``insulated``.
+        and ``water_c`` NaN unless ``people.preset`` is ``insulated``; ``phase`` ``""`` without a fall.
         """
         t = self.mask.shape[0]
         geom = self.person_geometry
@@ -662,7 +668,7 @@ class SampleMeta:
             "index": -1 if self.index is None else int(self.index),
             "sensor": (self.sensor or SensorParams.identity(t)).as_dict(),
             "mannequin": bool(self.mannequin), "air_c": float(self.air_c), "water_c": float(self.water_c),
-            "n_bystanders": int(self.n_bystanders),
+            "n_bystanders": int(self.n_bystanders), "phase": self.phase,
             "distractors": {k: int(self.distractors.get(k, 0)) for k in DISTRACTOR_KINDS},
         }
 
@@ -696,11 +702,13 @@ def _pose_and_render(cfg: Config, st: WorkerState, kind: str, phen: Phenotype, m
 
 
 def _draw_person(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: int, split_id: int,
-                 want_fall: bool, occlusion: np.ndarray, articulation: float | None, timer: _Timer, tries: int):
+                 want_fall: bool, occlusion: np.ndarray, articulation: float | None, timer: _Timer, tries: int,
+                 phase: str | None):
     """The draw loop of :func:`render_sample` from try ``tries``: a person (or
     none) whose label is the one wanted, by the pixel half of the rule;
-    ``(person, geom, layers, inside, visible_px, label, tries)`` (``inside``:
-    :func:`_pose_and_render`'s)."""
+    ``(person, geom, layers, inside, visible_px, label, tries, phase)``
+    (``inside``: :func:`_pose_and_render`'s; ``phase``: the fall phase the
+    next draws keep with ``dataset.keep_fall_phase``, None to draw it)."""
     mc = cfg.motion
     person, geom, layers, inside, phen = None, None, None, None, None
     label, visible_px = 0, 0
@@ -712,7 +720,13 @@ def _draw_person(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: i
             break
         if phen is None:
             phen = draw_phenotype(cfg, st, rng, seed, split_id)
-        motion = draw_motion(cfg, rng, kind, phen)
+        motion = draw_motion(cfg, rng, kind, phen, phase)
+        if want_fall and cfg.dataset.keep_fall_phase:
+            # Redrawing the phase too would favour the phases most often visible (an after-entry body is
+            # under the surface or a 3-10 px head in most frame windows) over the shares drawn. Kept for
+            # the first half of the tries only: a phase that cannot show against this background and
+            # these conditions (a mannequin at the water's temperature, afloat) must not end the sample.
+            phase = motion.phase if tries < cfg.dataset.max_resample // 2 else None
         if want_fall and tries < cfg.dataset.max_resample and fall_unseen(motion, cfg.scene.drop_m):
             # Nothing of a fall to see (it never leaves the quay, or is under
             # the surface in every frame): redraw the motion (the body is not
@@ -744,7 +758,7 @@ def _draw_person(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: i
                 f"no visible fall after {tries} draws (dataset.max_resample){also}: check warp.polygon against "
                 "scene.quay_y_range and the camera"
             )
-    return person, geom, layers, inside, visible_px, label, tries
+    return person, geom, layers, inside, visible_px, label, tries, phase
 
 
 def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: int, keep_full: bool = False,
@@ -773,6 +787,10 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
     (:func:`water_contrast`, before reflections, ripples, distractors and the
     sensor); a fainter one is redrawn (a new person and motion, the same
     background and conditions), each a try.
+    With ``dataset.keep_fall_phase`` the redraws of a fall keep the phase
+    of its first draw (mid-air, splash, after entry), so that the phases
+    reach the clips in the shares drawn; from half of ``dataset.max_resample``
+    tries on they draw it anew (a phase that cannot show here).
     """
     timer = _Timer()
     mc = cfg.motion
@@ -790,10 +808,10 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
             articulation = float(rng.uniform(*cfg.people.mannequin_articulation))
     timer.lap("background")
 
-    tries = 0
+    tries, phase = 0, None
     while True:
-        person, geom, layers, inside, visible_px, label, tries = _draw_person(
-            cfg, st, rng, seed, split_id, want_fall, occlusion, articulation, timer, tries)
+        person, geom, layers, inside, visible_px, label, tries, phase = _draw_person(
+            cfg, st, rng, seed, split_id, want_fall, occlusion, articulation, timer, tries, phase)
         crowd = [] if person is None else [person, *draw_bystanders(cfg, st, rng, seed, split_id)]
         drawn = crowd_layers(cfg, st, crowd, layers, occlusion, rng) if len(crowd) > 1 else layers
         mask = layers.mask if layers is not None else np.zeros((t, h, w), np.float32)
@@ -855,6 +873,7 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
         meta.body = person.phenotype
         meta.lod = person.lod
         meta.events = dict(person.motion.events)
+        meta.phase = person.motion.phase or ""
         meta.box = _mask_box(mask)
     if keep_full:
         return clip, label, meta, comp_np
