@@ -1,5 +1,5 @@
-# Quick CPU run: 53-55 minutes on the 2-core development CPU (about ten on a faster
-# one with the earlier, simpler generator), clip generation included, then the
+# Quick CPU run: about an hour on the 2-core development CPU (63 minutes with the
+# test suite running beside it for 40 of them), clip generation included, then the
 # last epoch's model (train.test_checkpoint: last) is scored on 2,000 clips of
 # the synthetic test split.
 #   time python train.py --config configs/quick.yaml      (writes runs/quick/)
@@ -56,7 +56,8 @@ dataset:
   epoch_size: 10000
   max_resample: 200        # the contrast rule below redraws faint falls too: about 10 tries per after-entry fall
   min_visible_contrast: 16 # a fall must stand out of the water texture (README, "What a fall label means")
-  after_entry_windows: 1   # as the reported run; 4 (configs/default.yaml): other samples of the same distribution, 0.72x the time per after-entry fall
+  after_entry_windows: 4   # other frame windows of an invisible after-entry fall first: samples of the same distribution, 0.72x the time per after-entry fall
+  keep_fall_phase: true    # redrawn falls keep their phase: 38 % of the fall clips after entry as drawn, not 12 % (README, "Which phases the falls show")
 # The embedded default made to stand in for real footage (issues 13/14): the
 # same stand-in as configs/default.yaml (its comments say what each key does).
 shader:

@@ -29,6 +29,7 @@ DEFAULT_YAML_CHANGES = {
     ("dataset", "max_resample"): 200,
     ("dataset", "min_visible_contrast"): 16.0,
     ("dataset", "after_entry_windows"): 4,
+    ("dataset", "keep_fall_phase"): True,
 }
 
 
