@@ -10,7 +10,7 @@ surface, in most frame windows) reaches the clips less often than
 process with one torch thread (the machine is shared: compare the two
 columns of one run), and prints per variant the delivered phase shares, the
 mannequin share, the draws per clip, the milliseconds per clip and the
-label's visible pixels per phase. Writes benchmarks/results/fall_phases.json.
+label's visible pixels of the after-entry falls and of the rest. Writes benchmarks/results/fall_phases.json.
 
     python benchmarks/fall_phases.py [-n 200] [--config configs/quick.yaml] [overrides ...]
 """

@@ -119,7 +119,7 @@ dataset:
   max_resample: 200         # after-entry falls are often too small, submerged or faint to see: more redraws (about 12 per after-entry fall)
   min_visible_contrast: 16  # 12 px of the person 16 levels off the background: out of the water texture (README, "What a fall label means")
   after_entry_windows: 4    # other frame windows of an invisible after-entry fall before a new fall (0.72x its time; 1: off)
-  keep_fall_phase: true     # a redrawn fall keeps its phase: 40 % of the fall clips after entry, as drawn (false: 12 %; 1.57x per fall clip; README, "Which phases the falls show")
+  keep_fall_phase: true     # a redrawn fall keeps its phase: 37 % of the fall clips after entry, as drawn (false: 18.5 %); 1.22x per fall clip (README, "Which phases the falls show")
   background_cache: 256
   epoch_size: 138000
 train:

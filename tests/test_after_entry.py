@@ -198,31 +198,41 @@ def test_keep_fall_phase_redraws_a_fall_in_the_phase_of_its_first_draw(monkeypat
 
 
 def test_keep_fall_phase_draws_the_phase_anew_after_half_the_tries(monkeypatch):
-    """A phase that cannot show (here: after entry, whose 12 px are rare) stops being kept at
-    max_resample // 2 tries, so the sample ends in another phase instead of giving up."""
+    """A phase that cannot show (here: after entry, whose 12 px are rare) stops being kept after
+    max_resample // 2 tries, frame windows counted, so the sample ends in another phase instead of
+    giving up."""
     import thermalsynth_torch.sample as sample_module
 
-    forced: list[str | None] = []
-    real = sample_module.sample_motion
+    tries: list[str | None] = []  # per try: the phase a fall draw asked for, or "window" for another window
+    real_motion, real_window = sample_module.sample_motion, sample_module.rewindow
 
-    def spy(kind, rng, params=None, n_frames=3, body_height_m=1.75, *, phase=None):
-        clip = real(kind, rng, params, n_frames, body_height_m, phase=phase)
-        forced.append(phase)
-        return clip
+    def spy_motion(kind, rng, params=None, n_frames=3, body_height_m=1.75, *, phase=None):
+        tries.append(phase)
+        return real_motion(kind, rng, params, n_frames, body_height_m, phase=phase)
 
-    monkeypatch.setattr(sample_module, "sample_motion", spy)
-    cfg = load_config(None, ["motion.after_entry_weight=0.5", "motion.fall_ratio=1.0", "background.n_clips=2",
-                             "dataset.max_resample=8", "dataset.keep_fall_phase=true", "people.bystander_ratio=0"])
-    ds = ThermalSynthDataset(cfg, split="train", return_meta=True)
-    released = 0
-    for i in range(12):
-        forced.clear()
-        _, label, meta = ds.sample(i)
-        assert int(label) == 1
-        # tries 2..max_resample // 2 ask for the first phase, later ones for none
-        assert all(f is not None for f in forced[1:4]) and all(f is None for f in forced[4:])
-        released += len(forced) > 4
-    assert released, "no sample of these seeds needed more than half the tries"
+    def spy_window(clip, rng, params):
+        tries.append("window")
+        return real_window(clip, rng, params)
+
+    monkeypatch.setattr(sample_module, "sample_motion", spy_motion)
+    monkeypatch.setattr(sample_module, "rewindow", spy_window)
+    MAX = 16
+    for windows in (1, 4):
+        cfg = load_config(None, ["motion.after_entry_weight=0.5", "motion.fall_ratio=1.0", "background.n_clips=2",
+                                 f"dataset.max_resample={MAX}", "dataset.keep_fall_phase=true",
+                                 "people.bystander_ratio=0", f"dataset.after_entry_windows={windows}"])
+        ds = ThermalSynthDataset(cfg, split="train", return_meta=True)
+        released = 0
+        for i in range(12):
+            tries.clear()
+            _, label, meta = ds.sample(i)
+            assert int(label) == 1 and meta["tries"] == len(tries)
+            draws = [(k + 1, p) for k, p in enumerate(tries) if p != "window"]
+            # draws at tries 2 .. max_resample // 2 ask for the first draw's phase, later ones for none
+            assert all(p is not None for k, p in draws[1:] if k <= MAX // 2), (windows, tries)
+            assert all(p is None for k, p in draws if k > MAX // 2), (windows, tries)
+            released += any(k > MAX // 2 for k, _ in draws)
+        assert released, f"no sample of these seeds drew a fall after half the tries ({windows} windows)"
 
 
 # --------------------------------------------------------------------------- published intervals

@@ -30,7 +30,8 @@ def test_ripples_only_on_the_water_of_falls():
     for st, (_, la, ma, fa), (_, lb, mb, fb) in _pair(["ripples.enabled=true"], ["ripples.enabled=false"], range(5),
                                                        ["motion.fall_ratio=1.0", "motion.after_entry_weight=0.5",
                                                         # the clips the count below was made on
-                                                        "dataset.after_entry_windows=1"]):
+                                                        "dataset.after_entry_windows=1",
+                                                        "dataset.keep_fall_phase=false"]):
         assert (la, ma.kind) == (lb, mb.kind) and la == 1
         diff = np.abs(fa - fb).max(axis=0) > 0.5
         assert not (diff & ~water_pixels(st)).any()

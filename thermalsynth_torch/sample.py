@@ -707,8 +707,9 @@ def _draw_person(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: i
     """The draw loop of :func:`render_sample` from try ``tries``: a person (or
     none) whose label is the one wanted, by the pixel half of the rule;
     ``(person, geom, layers, inside, visible_px, label, tries, phase)``
-    (``inside``: :func:`_pose_and_render`'s; ``phase``: the fall phase the
-    next draws keep with ``dataset.keep_fall_phase``, None to draw it)."""
+    (``inside``: :func:`_pose_and_render`'s; ``phase``: the first fall
+    draw's phase, which later draws keep with ``dataset.keep_fall_phase``
+    up to try ``dataset.max_resample // 2``; None before a fall is drawn)."""
     mc = cfg.motion
     person, geom, layers, inside, phen = None, None, None, None, None
     label, visible_px = 0, 0
@@ -720,13 +721,14 @@ def _draw_person(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: i
             break
         if phen is None:
             phen = draw_phenotype(cfg, st, rng, seed, split_id)
-        motion = draw_motion(cfg, rng, kind, phen, phase)
-        if want_fall and cfg.dataset.keep_fall_phase:
-            # Redrawing the phase too would favour the phases most often visible (an after-entry body is
-            # under the surface or a 3-10 px head in most frame windows) over the shares drawn. Kept for
-            # the first half of the tries only: a phase that cannot show against this background and
-            # these conditions (a mannequin at the water's temperature, afloat) must not end the sample.
-            phase = motion.phase if tries < cfg.dataset.max_resample // 2 else None
+        # Redrawing the phase too would favour the phases most often visible (an after-entry body is under
+        # the surface or a 3-10 px head in most frame windows) over the shares drawn. Kept up to half the
+        # tries only (frame windows count too): a phase that cannot show against this background and these
+        # conditions must not end the sample.
+        keep = want_fall and cfg.dataset.keep_fall_phase and tries <= cfg.dataset.max_resample // 2
+        motion = draw_motion(cfg, rng, kind, phen, phase if keep else None)
+        if want_fall and cfg.dataset.keep_fall_phase and phase is None:
+            phase = motion.phase
         if want_fall and tries < cfg.dataset.max_resample and fall_unseen(motion, cfg.scene.drop_m):
             # Nothing of a fall to see (it never leaves the quay, or is under
             # the surface in every frame): redraw the motion (the body is not
