@@ -33,6 +33,7 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 from thermalsynth_torch import load_config  # noqa: E402
 from thermalsynth_torch.dataset import ThermalSynthDataset  # noqa: E402
 from thermalsynth_torch.motion import FALL_PHASES  # noqa: E402
+from thermalsynth_torch.sample import motion_params  # noqa: E402
 
 VARIANTS = ("false", "true")
 
@@ -90,8 +91,6 @@ def main() -> None:
 
 def _drawn_shares(ds: ThermalSynthDataset) -> list[float]:
     """The phase weights of the dataset's fall draws, normalised (what one draw picks)."""
-    from thermalsynth_torch.sample import motion_params
-
     w = np.asarray(motion_params(ds.config).phase_weights, np.float64)
     return [float(x) for x in w / w.sum()]
 

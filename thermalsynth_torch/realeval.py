@@ -194,7 +194,7 @@ def condition_report(cs: ClipScores, threshold: float) -> dict:
         sel = kinds == k
         per_kind[k] = {"label": int(cs.labels[sel][0]), **_group(cs.labels[sel], pred[sel])}
     phases = np.asarray(cs.phases, dtype=object)
-    per_phase = {p: _group(cs.labels[phases == p], pred[phases == p]) for p in FALL_PHASES if (phases == p).any()}
+    per_phase = {p: _group(cs.labels[sel], pred[sel]) for p in FALL_PHASES if (sel := phases == p).any()}
     return nan_to_none({
         "metrics": binary_metrics(cs.labels, cs.scores, threshold),
         "false_alarm_empty": {"n": int(empty.sum()), "false_alarms": fa,

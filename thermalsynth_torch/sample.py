@@ -725,8 +725,8 @@ def _draw_person(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: i
         # the surface or a 3-10 px head in most frame windows) over the shares drawn. Kept up to half the
         # tries only (frame windows count too): a phase that cannot show against this background and these
         # conditions must not end the sample.
-        keep = want_fall and cfg.dataset.keep_fall_phase and tries <= cfg.dataset.max_resample // 2
-        motion = draw_motion(cfg, rng, kind, phen, phase if keep else None)
+        # (phase is set only for a fall with dataset.keep_fall_phase on, so it alone says whether to keep)
+        motion = draw_motion(cfg, rng, kind, phen, phase if tries <= cfg.dataset.max_resample // 2 else None)
         if want_fall and cfg.dataset.keep_fall_phase and phase is None:
             phase = motion.phase
         if want_fall and tries < cfg.dataset.max_resample and fall_unseen(motion, cfg.scene.drop_m):
