@@ -1,7 +1,9 @@
 """Clips per second of two revisions of this repository, alternating in one
 session (the machine is shared: only ratios within one run mean anything).
-Fall, no-fall and the default mix, one process each (one torch thread, like
-one DataLoader worker), background cache warm. Each revision reads its own
+The fall motions alone (``fall_motion``: motion draws of the fall kinds in
+turn, no body or rendering), then fall, no-fall and the default mix clips,
+the dataset's stream in one process each (one torch thread, like one
+DataLoader worker), background cache warm. Each revision reads its own
 ``--config`` (default ``configs/default.yaml``, the shipped default; ``builtin``
 for the built-in defaults the paper presets start from). Writes
 benchmarks/results/compare_revisions.json.
@@ -35,16 +37,28 @@ from thermalsynth_torch.dataset import ThermalSynthDataset
 from thermalsynth_torch.sample import _background
 out = {}
 cfg_path = None if sys.argv[3] == "builtin" else os.path.join(sys.argv[1], sys.argv[3])
+# the fall motions alone (no body, no rendering): draws per second over the fall kinds in turn
+import numpy as np
+from thermalsynth_torch.motion import sample_motion
+from thermalsynth_torch.sample import motion_params
+cfg = load_config(cfg_path, [])
+params, kinds, rng = motion_params(cfg), cfg.motion.fall_kinds, np.random.default_rng(0)
+for i in range(10):
+    sample_motion(kinds[i % len(kinds)], rng, params, cfg.clip.n_frames, 1.75)
+t0 = time.perf_counter()
+for i in range(int(sys.argv[2])):
+    sample_motion(kinds[i % len(kinds)], rng, params, cfg.clip.n_frames, 1.75)
+out["fall_motion"] = int(sys.argv[2]) / (time.perf_counter() - t0)
 for name, ov in (("fall", ["motion.fall_ratio=1.0"]), ("no_fall", ["motion.fall_ratio=0.0"]), ("mix", [])):
-    ds = ThermalSynthDataset(load_config(cfg_path, ov), num_samples=10**6)
+    ds = ThermalSynthDataset(load_config(cfg_path, ov), num_samples=int(sys.argv[2]))
     for i in range(5):
         ds.sample(10**6 + i)
     st = ds._worker()
     for j in range(len(st.source)):
         _background(st, ds.config, j)
     t0 = time.perf_counter()
-    for i in range(int(sys.argv[2])):
-        ds.sample(i)
+    for _ in ds:  # the stream a loader worker runs (a revision with dataset.generation_batch: clips together)
+        pass
     out[name] = int(sys.argv[2]) / (time.perf_counter() - t0)
 print(json.dumps(out))
 '''
@@ -81,9 +95,9 @@ def main() -> None:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(before)],
                            capture_output=True)
     mean = {k: {c: statistics.fmean(r[c] for r in v) for c in v[0]} for k, v in runs.items()}
-    print(f"\n{'clips':8s} {'before':>8s} {'after':>8s} {'ratio':>6s}  (clips/s, mean of {args.rounds} rounds)")
+    print(f"\n{'':12s} {'before':>8s} {'after':>8s} {'ratio':>6s}  (per second, mean of {args.rounds} rounds)")
     for c in mean["before"]:
-        print(f"{c:8s} {mean['before'][c]:8.1f} {mean['after'][c]:8.1f} {mean['after'][c] / mean['before'][c]:6.2f}")
+        print(f"{c:12s} {mean['before'][c]:8.1f} {mean['after'][c]:8.1f} {mean['after'][c] / mean['before'][c]:6.2f}")
     out = ROOT / "benchmarks" / "results"
     out.mkdir(parents=True, exist_ok=True)
     (out / "compare_revisions.json").write_text(json.dumps(

@@ -29,20 +29,17 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from torch.utils.data import DataLoader  # noqa: E402
 
 from thermalsynth_torch.checkpoint import config_with_overrides, load_detector  # noqa: E402
 from thermalsynth_torch.metrics import binary_metrics  # noqa: E402
-from thermalsynth_torch.realeval import _MetaStream, _one_thread, condition_config  # noqa: E402
+from thermalsynth_torch.realeval import condition_config, meta_loader  # noqa: E402
 
 THRESHOLDS = tuple(round(0.05 * k, 2) for k in range(1, 20))
 
 
 def score_set(models: list[torch.nn.Module], cfg, split: str, n: int, workers: int) -> dict[str, np.ndarray]:
     """Fall probabilities (models x n) of the split's first ``n`` clips, with their labels and meta, index order."""
-    ds = _MetaStream(cfg, split=split, num_samples=n, return_meta=True, block=32, rank=0, world=1)
-    loader = DataLoader(ds, batch_size=32, num_workers=workers, worker_init_fn=_one_thread,
-                        multiprocessing_context="fork" if workers > 0 else None)
+    loader = meta_loader(cfg, split, n, 32, workers)
     scores: list[list[np.ndarray]] = [[] for _ in models]
     cols: dict[str, list] = {"labels": [], "index": [], "kinds": [], "phases": [], "backgrounds": []}
     with torch.no_grad():

@@ -461,6 +461,36 @@ def test_elbow_bends_about_the_raised_arm():
     assert np.allclose(kp["l_elbow"], kp0["l_elbow"])
 
 
+def _fk_one_joint_at_a_time(pose_arr, h):
+    """Reference forward kinematics: one pose, joint by joint down the chain, each
+    global rotation the parent's times the local one (no grouping by level)."""
+    from thermalsynth_torch.motion import skeleton as sk
+
+    pts = {k: sk.REST_KEYPOINTS[i] * h for i, k in enumerate(sk.KEYPOINTS)}
+    rest = {k: sk.REST_KEYPOINTS[i] * h for i, k in enumerate(sk.KEYPOINTS)}
+    glob = {}
+    for joint, parent, pivot, carried in sk._CHAIN:
+        local = M.rotvec_to_matrix(pose_arr[JOINTS.index(joint)])
+        glob[joint] = local if parent is None else glob[parent] @ local
+        for c in carried:
+            pts[c] = pts[pivot] + glob[joint] @ (rest[c] - rest[pivot])
+    return np.stack([pts[k] for k in sk.KEYPOINTS])
+
+
+def test_forward_kinematics_matches_the_joint_by_joint_chain():
+    # the kinematics runs a level of the tree at a time; the reference walks it joint by joint
+    from thermalsynth_torch.motion.skeleton import forward_kinematics
+
+    rng = np.random.default_rng(5)
+    poses = rng.normal(0.0, 0.8, (6, 4, len(JOINTS), 3))
+    got = forward_kinematics(poses, 1.62)
+    assert got.shape == (6, 4, len(M.KEYPOINTS), 3)
+    for idx in np.ndindex(6, 4):
+        want = _fk_one_joint_at_a_time(poses[idx], 1.62)
+        np.testing.assert_allclose(got[idx], want, atol=1e-12)
+        np.testing.assert_allclose(forward_kinematics(poses[idx], 1.62), want, atol=1e-12)  # unbatched
+
+
 def test_helpers_match_the_body_model():
     people = pytest.importorskip("thermalsynth_torch.people")
     assert tuple(people.JOINTS) == JOINTS

@@ -83,12 +83,13 @@ def test_schedule_of_auto_follows_the_fresh_batches():
 SLOW_S = 0.05
 
 
-def _slow_sample(self, index):  # the generator slower than the tiny net's step: replays fill the gaps
-    time.sleep(SLOW_S)
-    return _real_sample(self, index)
+def _slow_sample(self, indices):  # the generator slower than the tiny net's step: replays fill the gaps
+    for item in _real_generate(self, indices):
+        time.sleep(SLOW_S)
+        yield item
 
 
-_real_sample = ClipStream._sample_here
+_real_generate = ClipStream.generate
 
 
 def _fresh_and_replayed(steps, before=0):
@@ -104,7 +105,7 @@ def _fresh_and_replayed(steps, before=0):
 
 
 def test_auto_trains_every_fresh_clip_once_in_order_and_replays_only_clips_seen(tmp_path, monkeypatch):
-    monkeypatch.setattr(ClipStream, "_sample_here", _slow_sample)
+    monkeypatch.setattr(ClipStream, "generate", _slow_sample)
     common = ("train.num_workers=2", "train.passes=auto", "train.max_passes=4", "train.epochs=1",
               "dataset.epoch_size=64", "train.lr=0.01")
     monkeypatch.setenv(DEBUG_ENV, str(tmp_path / "dbg"))
@@ -129,7 +130,7 @@ def test_auto_with_no_workers_trains_on_fresh_batches_only(tmp_path, monkeypatch
 
 
 def test_auto_resumes_mid_epoch_with_the_fresh_clips_it_had_not_trained_on(tmp_path, monkeypatch):
-    monkeypatch.setattr(ClipStream, "_sample_here", _slow_sample)
+    monkeypatch.setattr(ClipStream, "generate", _slow_sample)
     common = ("train.num_workers=2", "train.passes=auto", "train.max_passes=3", "train.epochs=1",
               "dataset.epoch_size=64", "train.lr=0.01")
     monkeypatch.setenv(DEBUG_ENV, str(tmp_path / "dbg_part"))

@@ -317,6 +317,10 @@ class DatasetConfig:
                                           "a phase that cannot show against this background); false: every try "
                                           "draws its phase anew, and the phases seen least often (after entry) "
                                           "are delivered less often than drawn")
+    generation_batch: int = _f(16, ge=1, le=256,
+                               doc="consecutive samples a worker generates together, their bodies skinned in one "
+                                   "anny call per round of tries (thermalsynth_torch.blocks); the samples and their "
+                                   "order are the same for any value; 1: one sample at a time")
     background_cache: int = _f(256, ge=0, le=100000,
                                doc="background clips kept per worker (LRU; 256 procedural clips ~ 85 MB)")
     epoch_size: int = _f(138000, ge=1, doc="samples per epoch (paper: 69,000 per class)")

@@ -41,15 +41,17 @@ post-processing on the person's ROI only; background clips cached per worker.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import torch
 from torch.utils.data import IterableDataset, get_worker_info
 
 from .backgrounds import check_source
+from .blocks import run_in_order
 from .config import Config, ConfigError, config_from_dict, load_config
-from .sample import render_sample
+from .sample import render_sample, render_sample_steps
 from .worker import WorkerState
 
 SPLITS = {"train": 0, "val": 1, "test": 2}
@@ -213,7 +215,25 @@ class ThermalSynthDataset(IterableDataset):
         info = get_worker_info()
         wid, nw = (info.id, info.num_workers) if info is not None else (0, 1)
         epoch, start_batch = self._begin_pass(wid)
-        return (self.sample(i) for i in self.indices(wid, nw, epoch, start_batch))
+        return (s for _, s in self.generate(self.indices(wid, nw, epoch, start_batch)))
+
+    def generate(self, indices: Iterable[int]) -> Iterator[tuple[int, Any]]:
+        """``(index, sample)`` for each of ``indices``, in order, up to
+        ``dataset.generation_batch`` of them in flight at a time, their bodies
+        skinned together (:func:`~thermalsynth_torch.blocks.run_in_order`):
+        the same samples as :meth:`sample` one at a time. A subclass that
+        redefines :meth:`sample` has it called for each index."""
+        if type(self).sample is not ThermalSynthDataset.sample:
+            yield from ((i, self.sample(i)) for i in indices)
+            return
+        st = self._worker()
+
+        def steps(i: int):
+            out = yield from render_sample_steps(self.config, st, np.random.default_rng(self.sample_seed(i)), seed=i,
+                                                 split_id=SPLITS[self.split])
+            return i, self._finish(i, *out)
+
+        yield from run_in_order(st.body, (steps(i) for i in indices), self.config.dataset.generation_batch)
 
     def __getstate__(self):
         # The per-worker state (GL context, body model, caches) never travels.
@@ -236,7 +256,13 @@ class ThermalSynthDataset(IterableDataset):
         """Sample ``index`` of this split (pure function of config, seed, split, index)."""
         st = self._worker()
         rng = np.random.default_rng(self.sample_seed(index))
-        clip, label, meta = render_sample(self.config, st, rng, seed=index, split_id=SPLITS[self.split])
+        return self._finish(index, *render_sample(self.config, st, rng, seed=index, split_id=SPLITS[self.split]))
+
+    def samples(self, indices: Sequence[int]) -> list:
+        """Samples ``indices`` of this split (:meth:`generate`)."""
+        return [s for _, s in self.generate(indices)]
+
+    def _finish(self, index: int, clip: np.ndarray, label: int, meta):
         if not np.isfinite(clip).all():  # every stage checks its inputs: this is the last line of defence
             raise RuntimeError(f"sample {index} of split {self.split!r} (seed {self.sample_seed(index)}) holds "
                                "NaN or Inf; please report it with the config")

@@ -363,6 +363,14 @@ _MODELS: dict[tuple[str, str], _LodModel] = {}
 _MODELS_LOCK = threading.Lock()
 
 
+BATCH_MAX_VERTICES = 5000
+"""Bodies of a LOD with at most this many vertices are skinned together by
+:meth:`BodyModel.posed_meshes_many`. Measured (one thread, 3 poses per body):
+on the coarse LODs (369-1229 vertices) one call for 16 bodies costs about as
+much as 4-6 calls for one; on the full mesh (13,718 vertices) a call for 8
+bodies took 1.5x as long as 8 calls for one."""
+
+
 class _RestBody:
     """Per-phenotype rest state of one LOD, in the body frame (cached)."""
 
@@ -474,18 +482,36 @@ class _LodModel:
 
     def skin(self, rest: _RestBody, rotvecs: np.ndarray) -> torch.Tensor:
         """(B, len(JOINTS), 3) body-frame rotation vectors -> (B, V, 3) vertices."""
+        return self.skin_many([rest], [rotvecs])
+
+    def skin_many(self, rests: Sequence[_RestBody], rotvecs: Sequence[np.ndarray]) -> torch.Tensor:
+        """Several bodies in one call: body ``k`` (``rests[k]``) in each of its
+        poses ``rotvecs[k]`` (B_k, len(JOINTS), 3) -> (sum B_k, V, 3) vertices,
+        body after body. Every operation is per pose, so a body's vertices are
+        the same whichever bodies share the call."""
         from anny.utils.kinematics import forward_kinematic
 
-        batch = rotvecs.shape[0]
+        counts = [len(r) for r in rotvecs]
+        batch = sum(counts)
+
+        def per_pose(field: str) -> torch.Tensor:
+            """A rest field of every body, repeated for each of its poses."""
+            if len(rests) == 1:
+                t = getattr(rests[0], field)
+                return t.expand(batch, *t.shape)
+            return torch.cat([getattr(r, field).expand(c, *getattr(r, field).shape)
+                              for r, c in zip(rests, counts, strict=True)])
+
+        default_rot, bone_poses = per_pose("default_rot"), per_pose("bone_poses")
         nbones = len(self.bone_labels)
-        local = rest.default_rot.expand(batch, nbones, 3, 3).clone()
-        user = torch.as_tensor(rotvec_to_matrix(rotvecs), dtype=self.dtype, device=self.device)
+        local = default_rot.clone()
+        user = torch.as_tensor(rotvec_to_matrix(np.concatenate(rotvecs)), dtype=self.dtype, device=self.device)
         idx = self.joint_bones
         # A body-frame rotation at joint c, for a chain whose parents carry the
         # default (arms-down) rotation A_p, is A_p^T R A_p in the rest frame the
         # kinematics works in; then the joint's own default rotation applies.
-        a_p = rest.parent_default_rot[idx]
-        local[:, idx] = a_p.transpose(-1, -2) @ user @ a_p @ rest.default_rot[idx]
+        a_p = per_pose("parent_default_rot")[:, idx]
+        local[:, idx] = a_p.transpose(-1, -2) @ user @ a_p @ default_rot[:, idx]
         deltas = torch.zeros(batch, nbones, 4, 4, dtype=self.dtype, device=self.device)
         deltas[..., :3, :3] = local
         deltas[..., 3, 3] = 1.0
@@ -493,13 +519,11 @@ class _LodModel:
         # bone c's rest head in rest-frame axes, composed down the chain. The
         # root's delta is its world pose; setting it to the rest pose keeps the
         # body where the rest pose puts it.
-        root_rot = rest.bone_poses[0, :3, :3]
+        root_rot = bone_poses[:, 0, :3, :3]
         deltas[:, 0, :3, :3] = root_rot
-        deltas[:, 0, :3, 3] = root_rot @ rest.bone_poses[0, :3, 3]
-        transforms, _ = forward_kinematic(
-            self.chain, rest.bone_poses.expand(batch, nbones, 4, 4), deltas, "local-ref", None
-        )
-        return self.model.get_skinned_vertices(rest.vertices.expand(batch, -1, -1), transforms)
+        deltas[:, 0, :3, 3] = (root_rot @ bone_poses[:, 0, :3, 3, None])[..., 0]
+        transforms, _ = forward_kinematic(self.chain, bone_poses, deltas, "local-ref", None)
+        return self.model.get_skinned_vertices(per_pose("vertices"), transforms)
 
 
 @contextlib.contextmanager
@@ -639,25 +663,47 @@ class BodyModel:
         Returns one :class:`BodyMesh` per pose, in the body frame; the faces
         and part arrays are shared between them.
         """
-        if not isinstance(phenotype, Phenotype):
-            raise TypeError(f"phenotype must be a Phenotype, got {type(phenotype).__name__}")
-        if isinstance(poses, Mapping) or not isinstance(poses, Sequence) or len(poses) == 0:
-            raise ValueError("poses must be a non-empty list of Pose dicts")
-        rotvecs = np.stack([pose_array(p) for p in poses])
-        model = self._lod(lod)
+        return self.posed_meshes_many([(phenotype, poses, lod)])[0]
+
+    def posed_meshes_many(
+        self, requests: Sequence[tuple[Phenotype, Sequence[Pose], str | None]]
+    ) -> list[list[BodyMesh]]:
+        """Several bodies, each ``(phenotype, poses, lod)`` as for
+        :meth:`posed_meshes`, whose list of meshes each gets, in order.
+
+        The bodies of one coarse LOD (at most :data:`BATCH_MAX_VERTICES`
+        vertices) are skinned in one anny call; the same vertices as one
+        call per body, in a fraction of the time.
+        """
+        checked = []
+        for phenotype, poses, lod in requests:
+            if not isinstance(phenotype, Phenotype):
+                raise TypeError(f"phenotype must be a Phenotype, got {type(phenotype).__name__}")
+            if isinstance(poses, Mapping) or not isinstance(poses, Sequence) or len(poses) == 0:
+                raise ValueError("poses must be a non-empty list of Pose dicts")
+            checked.append((phenotype, np.stack([pose_array(p) for p in poses]), self._lod(lod)))
+        groups: dict[str, list[int]] = {}
+        for k, (_, _, model) in enumerate(checked):
+            groups.setdefault(model.lod, []).append(k)
+        out: list[list[BodyMesh]] = [[] for _ in checked]
         with torch.no_grad():
-            rest = model.rest_body(phenotype)
-            verts = model.skin(rest, rotvecs).cpu().numpy().astype(np.float32, copy=False)
-        return [
-            BodyMesh(
-                vertices=_readonly(verts[i]),
-                faces=model.faces,
-                vertex_part=model.vertex_part,
-                face_part=model.face_part,
-                height_m=rest.height_m,
-            )
-            for i in range(len(poses))
-        ]
+            for members in groups.values():
+                model = checked[members[0]][2]
+                rests = [model.rest_body(checked[k][0]) for k in members]
+                # one call per body on the fine meshes: there a batch is memory-bound and slower
+                calls = [members] if len(model.vertex_part) <= BATCH_MAX_VERTICES else [[k] for k in members]
+                for call in calls:
+                    rest_of = [rests[members.index(k)] for k in call]
+                    verts = model.skin_many(rest_of, [checked[k][1] for k in call])
+                    verts = verts.cpu().numpy().astype(np.float32, copy=False)
+                    first = 0
+                    for k, rest in zip(call, rest_of, strict=True):
+                        n = len(checked[k][1])
+                        out[k] = [BodyMesh(vertices=_readonly(verts[first + i]), faces=model.faces,
+                                           vertex_part=model.vertex_part, face_part=model.face_part,
+                                           height_m=rest.height_m) for i in range(n)]
+                        first += n
+        return out
 
     def rest_mesh(self, phenotype: Phenotype, lod: str | None = None) -> BodyMesh:
         """The body in the rest pose (standing, arms down)."""

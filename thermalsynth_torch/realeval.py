@@ -105,8 +105,7 @@ class _MetaStream(ThermalSynthDataset):
     def __iter__(self) -> Iterator[tuple]:
         info = get_worker_info()
         wid, nw = (info.id, info.num_workers) if info is not None else (0, 1)
-        for i in self.indices(wid, nw):
-            clip, label, meta = self.sample(i)
+        for i, (clip, label, meta) in self.generate(self.indices(wid, nw)):
             yield clip, label, i, meta["kind"], meta["background_id"], meta["phase"]
 
 
@@ -128,15 +127,22 @@ class ClipScores:
     phases: list[str]  # a fall's phase (motion.FALL_PHASES), "" for every other kind
 
 
+def meta_loader(cfg: Config, split: str, n: int, batch_size: int, workers: int) -> DataLoader:
+    """The first ``n`` samples of ``split`` under ``cfg`` as batches ``(x, y,
+    index, kind, background_id, phase)`` from ``workers`` worker processes
+    (one torch thread each; blocks of ``batch_size`` samples)."""
+    ds = _MetaStream(cfg, split=split, num_samples=n, return_meta=True, block=batch_size, rank=0, world=1)
+    return DataLoader(ds, batch_size=batch_size, num_workers=workers, worker_init_fn=_one_thread,
+                      multiprocessing_context="fork" if workers > 0 else None)
+
+
 def score_clips(model: torch.nn.Module, cfg: Config, n: int, batch_size: int, workers: int,
                 device: torch.device) -> ClipScores:
     """Fall probability of the first ``n`` test samples under ``cfg``
     (:func:`~thermalsynth_torch.evaluate.score_batches`), rendered by a
     DataLoader with ``workers`` workers (one torch thread each; blocks of
     ``batch_size`` samples), in index order."""
-    ds = _MetaStream(cfg, split="test", num_samples=n, return_meta=True, block=batch_size, rank=0, world=1)
-    loader = DataLoader(ds, batch_size=batch_size, num_workers=workers, worker_init_fn=_one_thread,
-                        multiprocessing_context="fork" if workers > 0 else None)
+    loader = meta_loader(cfg, "test", n, batch_size, workers)
     meta: dict[int, tuple[str, str, str]] = {}
 
     def batches() -> Iterator[tuple[torch.Tensor, list[int], list[str]]]:

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from .backgrounds.base import BackgroundClip
+from .blocks import SkinRequest, Steps, run_now
 from .body_pool import draw_slot
 from .camera import PinholeCamera, projected_box
 from .config import Config
@@ -212,13 +213,32 @@ def pose_person(cfg: Config, st: WorkerState, kind: str, phen: Phenotype, motion
                 articulation: float | None = None) -> Person:
     """Skin the body in every frame's pose and place it in the world; with
     ``articulation`` a mannequin's stiff poses (:func:`mannequin_poses`)."""
+    return run_now(st.body, pose_person_steps(cfg, st, kind, phen, motion, articulation))
+
+
+def skinned(request: SkinRequest, timer: _Timer | None) -> Steps[list]:
+    """Steps (:mod:`.blocks`): the meshes of ``request``; the skinning's
+    milliseconds (its share of a batched call) go to ``motion_and_body``,
+    the time other clips ran meanwhile to none."""
+    if timer is not None:
+        timer.lap("motion_and_body")
+    meshes, ms = yield request
+    if timer is not None:
+        timer.add("motion_and_body", ms)
+    return meshes
+
+
+def pose_person_steps(cfg: Config, st: WorkerState, kind: str, phen: Phenotype, motion: MotionClip,
+                      articulation: float | None = None, timer: _Timer | None = None) -> Steps[Person]:
+    """:func:`pose_person` as steps (:mod:`.blocks`): the skinning is
+    requested, not run here."""
     if cfg.people.lod == "auto":
         px = max(_projected_height_px(st.scene.camera, m, phen.height_m) for m in motion.body_to_world)
         lod = choose_lod(px)
     else:
         lod = cfg.people.lod
     poses = list(motion.poses) if articulation is None else mannequin_poses(motion, articulation)
-    meshes = st.body.posed_meshes(phen, poses, lod)
+    meshes = yield from skinned(SkinRequest(phen, poses, lod), timer)
     verts = [_transform(m, bm.vertices) for m, bm in zip(motion.body_to_world, meshes, strict=True)]
     return Person(kind, phen, motion, lod, verts, meshes[0].faces, meshes[0].face_part)
 
@@ -285,6 +305,12 @@ class _Timer:
         now = time.perf_counter()
         self.ms[stage] += (now - self._t) * 1e3
         self._t = now
+
+    def add(self, stage: str, ms: float) -> None:
+        """Charge ``ms`` to ``stage`` and restart the clock (after a pause
+        whose wall time belongs to other clips)."""
+        self.ms[stage] += ms
+        self._t = time.perf_counter()
 
 
 @dataclasses.dataclass
@@ -356,6 +382,12 @@ def draw_bystanders(cfg: Config, st: WorkerState, rng: np.random.Generator, inde
     person; 1..``people.max_bystanders`` of ``motion.no_fall_kinds``), posed;
     no draw when the ratio is 0. Bodies by :func:`draw_phenotype` (sample
     ``index`` of split ``split_id``)."""
+    return run_now(st.body, draw_bystanders_steps(cfg, st, rng, index, split_id))
+
+
+def draw_bystanders_steps(cfg: Config, st: WorkerState, rng: np.random.Generator, index: int = 0,
+                          split_id: int = 0, timer: _Timer | None = None) -> Steps[list[Person]]:
+    """:func:`draw_bystanders` as steps (:mod:`.blocks`)."""
     pc, mc = cfg.people, cfg.motion
     if pc.bystander_ratio <= 0 or not mc.no_fall_kinds or rng.uniform() >= pc.bystander_ratio:
         return []
@@ -363,7 +395,8 @@ def draw_bystanders(cfg: Config, st: WorkerState, rng: np.random.Generator, inde
     for _ in range(int(rng.integers(1, pc.max_bystanders + 1))):
         kind = str(rng.choice(mc.no_fall_kinds))
         phen = draw_phenotype(cfg, st, rng, index, split_id)
-        out.append(pose_person(cfg, st, kind, phen, draw_motion(cfg, rng, kind, phen)))
+        out.append((yield from pose_person_steps(cfg, st, kind, phen, draw_motion(cfg, rng, kind, phen),
+                                                timer=timer)))
     return out
 
 
@@ -685,11 +718,13 @@ def _mask_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
 
 
 def _pose_and_render(cfg: Config, st: WorkerState, kind: str, phen: Phenotype, motion: MotionClip,
-                     articulation: float | None, occlusion: np.ndarray, rng: np.random.Generator, timer: _Timer):
+                     articulation: float | None, occlusion: np.ndarray, rng: np.random.Generator,
+                     timer: _Timer) -> Steps[tuple]:
     """One try of the draw loop: the posed person, its geometry, its layers
     (None off the water), its pixels inside the warped water region
-    (:func:`water_mask`; None off the water), their most in one frame and the label."""
-    person = pose_person(cfg, st, kind, phen, motion, articulation)
+    (:func:`water_mask`; None off the water), their most in one frame and the label
+    (steps, :mod:`.blocks`)."""
+    person = yield from pose_person_steps(cfg, st, kind, phen, motion, articulation, timer)
     geom = person_geometry(person)
     timer.lap("motion_and_body")
     layers = person_layers(cfg, st, person, occlusion, rng)
@@ -703,13 +738,13 @@ def _pose_and_render(cfg: Config, st: WorkerState, kind: str, phen: Phenotype, m
 
 def _draw_person(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: int, split_id: int,
                  want_fall: bool, occlusion: np.ndarray, articulation: float | None, timer: _Timer, tries: int,
-                 phase: str | None):
+                 phase: str | None) -> Steps[tuple]:
     """The draw loop of :func:`render_sample` from try ``tries``: a person (or
     none) whose label is the one wanted, by the pixel half of the rule;
     ``(person, geom, layers, inside, visible_px, label, tries, phase)``
     (``inside``: :func:`_pose_and_render`'s; ``phase``: the first fall
     draw's phase, which later draws keep with ``dataset.keep_fall_phase``
-    up to try ``dataset.max_resample // 2``; None before a fall is drawn)."""
+    up to try ``dataset.max_resample // 2``; None before a fall is drawn); steps (:mod:`.blocks`)."""
     mc = cfg.motion
     person, geom, layers, inside, phen = None, None, None, None, None
     label, visible_px = 0, 0
@@ -735,8 +770,8 @@ def _draw_person(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: i
             # to blame) before paying for skinning and rendering.
             timer.lap("motion_and_body")
             continue
-        person, geom, layers, inside, visible_px, label = _pose_and_render(cfg, st, kind, phen, motion,
-                                                                           articulation, occlusion, rng, timer)
+        person, geom, layers, inside, visible_px, label = yield from _pose_and_render(
+            cfg, st, kind, phen, motion, articulation, occlusion, rng, timer)
         windows = 1
         while (want_fall and label == 0 and motion.phase == "after_entry"
                and windows < cfg.dataset.after_entry_windows and tries < cfg.dataset.max_resample):
@@ -748,8 +783,8 @@ def _draw_person(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: i
             if fall_unseen(motion, cfg.scene.drop_m):
                 timer.lap("motion_and_body")
                 continue
-            person, geom, layers, inside, visible_px, label = _pose_and_render(cfg, st, kind, phen, motion,
-                                                                               articulation, occlusion, rng, timer)
+            person, geom, layers, inside, visible_px, label = yield from _pose_and_render(
+                cfg, st, kind, phen, motion, articulation, occlusion, rng, timer)
         if not want_fall or label == 1:
             break
         phen = None  # too small or hidden to see: the next try draws another body too
@@ -765,9 +800,16 @@ def _draw_person(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: i
 
 def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: int, keep_full: bool = False,
                   split_id: int = 0):
-    """One clip: ``(clip float32 (T, H_out, W_out) in [0, 1], label, meta)``
-    with ``meta`` a :class:`SampleMeta`; with ``keep_full`` also the full
-    composite frames (T, H, W), 8-bit levels. ``seed``: the sample's index
+    """One clip (:func:`render_sample_steps`, its bodies skinned as they are asked for)."""
+    return run_now(st.body, render_sample_steps(cfg, st, rng, seed, keep_full, split_id))
+
+
+def render_sample_steps(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: int, keep_full: bool = False,
+                        split_id: int = 0) -> Steps[tuple]:
+    """One clip, as steps (:mod:`.blocks`; :func:`render_sample` runs them):
+    ``(clip float32 (T, H_out, W_out) in [0, 1], label, meta)`` with ``meta``
+    a :class:`SampleMeta`; with ``keep_full`` also the full composite frames
+    (T, H, W), 8-bit levels. ``seed``: the sample's index
     (>= 0; the dataset passes it), which seeds the post-processing and, with
     ``people.body_pool``, picks the body pool's generation; ``split_id``: the
     split (``dataset.SPLITS``) whose pool the bodies come from.
@@ -812,9 +854,10 @@ def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: 
 
     tries, phase = 0, None
     while True:
-        person, geom, layers, inside, visible_px, label, tries, phase = _draw_person(
+        person, geom, layers, inside, visible_px, label, tries, phase = yield from _draw_person(
             cfg, st, rng, seed, split_id, want_fall, occlusion, articulation, timer, tries, phase)
-        crowd = [] if person is None else [person, *draw_bystanders(cfg, st, rng, seed, split_id)]
+        crowd = [] if person is None else [person, *(yield from draw_bystanders_steps(cfg, st, rng, seed, split_id,
+                                                                                       timer))]
         drawn = crowd_layers(cfg, st, crowd, layers, occlusion, rng) if len(crowd) > 1 else layers
         mask = layers.mask if layers is not None else np.zeros((t, h, w), np.float32)
         t_wets = [wet_times(p.motion) for p in crowd]

@@ -95,18 +95,17 @@ class ClipStream(ThermalSynthDataset):
     def __iter__(self):
         info = get_worker_info()
         wid, nw = (info.id, info.num_workers) if info is not None else (0, 1)
-        for i in self.indices(wid, nw):
-            clip, label = self._sample_here(i)
+        stream = self.generate(self.indices(wid, nw))
+        while True:
+            # In the training process (num_workers 0) one thread while generating: the
+            # per-sample ops are too small to gain from a second (35 ms either way on the
+            # 2-core dev machine), and on shared cores OpenMP's spinning made them 5x slower.
+            with torch_threads(1) if info is None else contextlib.nullcontext():
+                item = next(stream, None)
+            if item is None:
+                return
+            i, (clip, label) = item
             yield clip, label, torch.tensor(i, dtype=torch.int64)
-
-    def _sample_here(self, index: int) -> tuple[Tensor, Tensor]:
-        if get_worker_info() is not None:
-            return self.sample(index)
-        # In the training process (num_workers 0): the per-sample ops are too
-        # small to gain from a second thread (35 ms either way on the 2-core
-        # dev machine), and on shared cores OpenMP's spinning made them 5x slower.
-        with torch_threads(1):
-            return self.sample(index)
 
 
 @contextlib.contextmanager
