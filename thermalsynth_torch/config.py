@@ -320,7 +320,10 @@ class DatasetConfig:
     generation_batch: int = _f(16, ge=1, le=256,
                                doc="consecutive samples a worker generates together, their bodies skinned in one "
                                    "anny call per round of tries (thermalsynth_torch.blocks); the samples and their "
-                                   "order are the same for any value; 1: one sample at a time")
+                                   "order are the same for any value; 1: one sample at a time; memory grows "
+                                   "with it: up to 8x as many finished samples wait behind a slow one (+121 MiB "
+                                   "per worker at 16 without meta; with return_meta each also holds its "
+                                   "full-frame masks, ~1.3 MB)")
     background_cache: int = _f(256, ge=0, le=100000,
                                doc="background clips kept per worker (LRU; 256 procedural clips ~ 85 MB)")
     epoch_size: int = _f(138000, ge=1, doc="samples per epoch (paper: 69,000 per class)")

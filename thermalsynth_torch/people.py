@@ -444,11 +444,11 @@ class _LodModel:
         blended on the Z coordinate alone (~1 ms instead of the ~4 ms of a
         full rest body with its skeleton, which a measured phenotype that is
         then redrawn or rendered at another LOD would never use). Equal to
-        :meth:`rest_body`'s ``height_m`` up to float32 rounding."""
-        with self._lock:
-            hit = self._rest_cache.get(phenotype.values())
-        if hit is not None:
-            return hit.height_m
+        :meth:`rest_body`'s ``height_m`` up to float32 rounding; never read
+        from the rest-body cache, so that a phenotype measured again (a body
+        pool generation evicted while samples of it are still in flight,
+        :mod:`~thermalsynth_torch.blocks`) gets the same height whatever is
+        cached."""
         if self._blend_z is None:
             self._blend_z = (self.model.template_vertices[:, 2].contiguous(),
                              self.model.blendshapes[:, :, 2].contiguous())
