@@ -39,15 +39,9 @@ Steps = Generator[SkinRequest, tuple[list[BodyMesh], float], T]
 
 
 def run_now(body: BodyModel, steps: Steps[T]) -> T:
-    """Run ``steps`` to the end, serving each request as it comes; its result."""
-    try:
-        request = next(steps)
-        while True:
-            t0 = time.perf_counter()
-            meshes = body.posed_meshes(request.phenotype, request.poses, request.lod)
-            request = steps.send((meshes, (time.perf_counter() - t0) * 1e3))
-    except StopIteration as stop:
-        return stop.value
+    """Run ``steps`` to the end, serving each request as it comes (:func:`run_in_order`
+    with nothing else in flight); its result."""
+    return next(run_in_order(body, [steps], 1))
 
 
 def run_in_order(body: BodyModel, steps: Iterable[Steps[Any]], window: int) -> Iterator[Any]:

@@ -487,8 +487,9 @@ class _LodModel:
     def skin_many(self, rests: Sequence[_RestBody], rotvecs: Sequence[np.ndarray]) -> torch.Tensor:
         """Several bodies in one call: body ``k`` (``rests[k]``) in each of its
         poses ``rotvecs[k]`` (B_k, len(JOINTS), 3) -> (sum B_k, V, 3) vertices,
-        body after body. Every operation is per pose, so a body's vertices are
-        the same whichever bodies share the call."""
+        body after body: the same vertices as one call per body, bit for bit
+        (tests; anny's skinning product is one matrix product over the call,
+        checked with 1 and 2 torch threads)."""
         from anny.utils.kinematics import forward_kinematic
 
         counts = [len(r) for r in rotvecs]
@@ -689,11 +690,10 @@ class BodyModel:
         with torch.no_grad():
             for members in groups.values():
                 model = checked[members[0]][2]
-                rests = [model.rest_body(checked[k][0]) for k in members]
                 # one call per body on the fine meshes: there a batch is memory-bound and slower
                 calls = [members] if len(model.vertex_part) <= BATCH_MAX_VERTICES else [[k] for k in members]
                 for call in calls:
-                    rest_of = [rests[members.index(k)] for k in call]
+                    rest_of = [model.rest_body(checked[k][0]) for k in call]
                     verts = model.skin_many(rest_of, [checked[k][1] for k in call])
                     verts = verts.cpu().numpy().astype(np.float32, copy=False)
                     first = 0
