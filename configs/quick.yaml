@@ -14,9 +14,12 @@
 # where that folder does not exist). What differs from the paper's protocol:
 # * the clip generator limits training, so each epoch's 10,000 fresh clips are
 #   trained on as they arrive and kept in memory (640 MB of uint8 clips), and
-#   while the next fresh batch is being made the step trains on batches
-#   replayed from that store (train.passes: auto, at most train.max_passes
-#   steps per fresh batch): the step never waits for the generator;
+#   after each fresh batch the step trains on 4 batches replayed from that
+#   store (train.passes: auto, train.replays_per_fresh: 4): while they train,
+#   the workers make the next fresh batch. The count is fixed, not "as many
+#   as fit while the generator works", so the run takes the same steps on
+#   any machine: timed replays gave models whose false alarms on empty real
+#   water ranged from 1 % to 29 % (README, "Results on real frames");
 # * a small batch-normalised CNN (thermalsynth_torch.models:small_cnn: seven
 #   conv layers, stride-2 first, global max + mean head) instead of AlexNet or
 #   ResNet-18, which at lr 1e-3..1e-2 were still at chance after 4,800 clips
@@ -42,7 +45,7 @@ train:
   batch_size: 32
   epochs: 2
   passes: auto
-  max_passes: 8
+  replays_per_fresh: 4     # 4.0 and 4.9 replayed steps per fresh one when timed on the 2-core development CPU
   val_size: 512
   test_size: 2000
   test_checkpoint: last   # the end of the onecycle schedule: 512 validation clips (+-1.1 points) could not tell the

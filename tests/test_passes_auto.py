@@ -175,3 +175,33 @@ def test_auto_under_ddp_keeps_the_ranks_in_step(tmp_path):
         for s in replayed:
             assert set(s["indices"]) <= set(fresh[-1])
     assert sorted(fresh[0] + fresh[1]) == list(range(64)) and not set(fresh[0]) & set(fresh[1])
+
+
+def _delayed_generate(seconds):
+    def generate(self, indices):
+        for item in _real_generate(self, indices):
+            time.sleep(seconds)
+            yield item
+    return generate
+
+
+def test_replays_per_fresh_gives_the_same_steps_and_model_at_any_generator_speed(tmp_path, monkeypatch):
+    common = ("train.num_workers=2", "train.passes=auto", "train.replays_per_fresh=2", "train.epochs=1",
+              "dataset.epoch_size=64", "train.lr=0.01")
+    runs = {}
+    for name, delay in (("fast", 0.0), ("slow", SLOW_S)):
+        monkeypatch.setattr(ClipStream, "generate", _delayed_generate(delay))
+        monkeypatch.setenv(DEBUG_ENV, str(tmp_path / f"dbg_{name}"))
+        assert T.main(tiny(tmp_path / name, *common)) == 0
+        steps = debug_record(tmp_path / f"dbg_{name}")["train"]
+        weights = torch.load(tmp_path / name / "last.pt", weights_only=True)["model"]
+        runs[name] = steps, weights
+    (steps, weights), (steps_slow, weights_slow) = runs["fast"], runs["slow"]
+    # each fresh batch (4 of 16 clips) is followed by exactly 2 replayed ones, but the last (the epoch ends there)
+    assert [s["fresh"] for s in steps] == [1, 1, 1, 2, 2, 2, 3, 3, 3, 4]
+    assert [s["replayed"] for s in steps] == [0, 1, 2, 2, 3, 4, 4, 5, 6, 6]
+    assert [(s["indices"], s["loss"]) for s in steps] == [(s["indices"], s["loss"]) for s in steps_slow]
+    assert weights.keys() == weights_slow.keys()
+    assert all(torch.equal(weights[k], weights_slow[k]) for k in weights)
+    with pytest.raises(ConfigError, match=r"train\.replays_per_fresh.*train\.passes: auto"):
+        load_config(None, ["train.replays_per_fresh=2"])

@@ -364,6 +364,12 @@ class TrainConfig:
                                "store, at most max_passes uses per clip on average (thermalsynth_torch.trainer)")
     max_passes: int = _f(8, ge=1, le=100, doc="passes: auto: at most this many steps per fresh batch (the first "
                                               "on the batch itself, the rest replayed)")
+    replays_per_fresh: int | None = _f(None, ge=0, le=99,
+                                       doc="passes: auto: exactly this many replayed steps after every fresh "
+                                           "batch, so the run's steps do not depend on how fast the machine "
+                                           "makes clips (the step waits for the generator where it is slower; "
+                                           "the same steps on any machine); null: as many as fit while the "
+                                           "next fresh batch is made, at most max_passes - 1")
     val_size: int = _f(34596, ge=2, doc="fixed synthetic validation samples (paper: 17,298 per class)")
     test_size: int = _f(2000, ge=0, doc="synthetic test samples evaluated after training (0: skip)")
     test_checkpoint: str = _f("best", choices=("best", "last"),
@@ -716,6 +722,9 @@ def _validate_semantics(cfg: Config) -> None:
             f"shader.material: {cfg.shader.material!r} is not a known material; "
             f"known: {', '.join(sorted(MATERIAL_EMISSIVITY))} (or set shader.material_emissivity)"
         )
+    if cfg.train.replays_per_fresh is not None and cfg.train.passes != "auto":
+        raise ConfigError(f"train.replays_per_fresh: {cfg.train.replays_per_fresh} needs train.passes: auto (it "
+                          f"sets how many replayed steps follow each fresh batch), got {cfg.train.passes!r}")
     if cfg.people.mannequin_ratio > 0 and cfg.people.preset != "insulated":
         raise ConfigError(f"people.mannequin_ratio: {cfg.people.mannequin_ratio} needs people.preset: insulated "
                           f"(a mannequin is at the air temperature of the scene), got {cfg.people.preset!r}")

@@ -609,8 +609,11 @@ class Trainer:
     def run(self) -> int:
         """Train to ``train.epochs``, then test the model of ``train.test_checkpoint``. Returns the exit code."""
         d, tc = self.d, self.tc
-        steps = (f"{self.steps} fresh steps of {tc.batch_size} per rank each, with replayed steps while the "
-                 f"generator works (passes: auto, at most {tc.max_passes} steps per fresh one)") if self.auto \
+        replays = (f"{tc.replays_per_fresh} replayed steps after each (passes: auto, replays_per_fresh)"
+                   if tc.replays_per_fresh is not None else
+                   f"replayed steps while the generator works (passes: auto, at most {tc.max_passes} steps per "
+                   f"fresh one)")
+        steps = f"{self.steps} fresh steps of {tc.batch_size} per rank each, with {replays}" if self.auto \
             else f"{self.steps} steps of {tc.batch_size} per rank each"
         self.log.say(f"training {tc.model} on {d.device} x{d.world}: epochs {self.pos.epoch}..{tc.epochs - 1}, "
                      f"{steps}; validation {tc.val_size} samples "
@@ -726,8 +729,13 @@ class Trainer:
         the ranks agree every step (one all-reduce of a flag): a fresh step
         when every rank has its batch. Which steps are replayed depends on the
         speed of the generator against the step, so a run is not repeatable
-        step by step (the samples are); a resumed epoch streams its first
-        ``fresh`` batches again into the store, then goes on."""
+        step by step (the samples are). With ``train.replays_per_fresh`` set,
+        exactly that many replayed steps follow each fresh batch, the step
+        waiting for the next one where the generator is slower: the same
+        steps on any machine, so the same model where the floating-point
+        kernels are the same. A resumed epoch streams its first ``fresh``
+        batches again into the store, then goes on (with a store drawn from
+        anew: not the uninterrupted run's replays)."""
         d, tc, pos = self.d, self.tc, self.pos
         stream, bar = self._epoch_start(0, self.pass_steps, pos.fresh, f"epoch {pos.epoch} (fresh)")
         seed = np.random.SeedSequence([self.cfg.seed, pos.epoch, d.rank, pos.fresh, 0xA070]).generate_state(2)
@@ -747,10 +755,14 @@ class Trainer:
                     skip -= 1
                     self._t_prev = time.perf_counter()
                     continue
-                if pending is None:
-                    pending = fresh.get(block=False)
-                may_replay = len(store) > 0 and pos.replayed < (tc.max_passes - 1) * pos.fresh
-                go_fresh = not may_replay or self._all_ranks(pending is not None)
+                if tc.replays_per_fresh is not None:
+                    # A fixed schedule: the same steps whatever the speed of the generator (no rank vote needed).
+                    go_fresh = pos.replayed >= tc.replays_per_fresh * pos.fresh
+                else:
+                    if pending is None:
+                        pending = fresh.get(block=False)
+                    may_replay = len(store) > 0 and pos.replayed < (tc.max_passes - 1) * pos.fresh
+                    go_fresh = not may_replay or self._all_ranks(pending is not None)
                 if go_fresh:
                     x, y, idx = pending if pending is not None else fresh.get(block=True)
                     pending = None
