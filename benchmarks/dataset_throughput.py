@@ -83,8 +83,7 @@ def run_inline(overrides: list[str], n: int) -> dict:
     stages: dict[str, list[float]] = {}
     labels, tries = [], []
     t0 = time.perf_counter()
-    for i in range(n):
-        _, y, meta = ds.sample(i)
+    for _, (_, y, meta) in ds.generate(range(n)):  # as a worker makes them: dataset.generation_batch in flight
         labels.append(int(y))
         tries.append(meta["tries"])
         for k, v in meta.get("timings_ms", {}).items():
@@ -161,8 +160,8 @@ def run_memory(n_long: int) -> dict:
         ds.sample(i)
     before = rss_mib()
     t0 = time.perf_counter()
-    for i in range(50, 50 + n_long):
-        ds.sample(i)
+    for _ in ds.generate(range(50, 50 + n_long)):
+        pass
     return {"clips": n_long, "rss_after_warmup_mib": before, "rss_after_mib": rss_mib(),
             "growth_mib": rss_mib() - before, "seconds": time.perf_counter() - t0}
 

@@ -51,8 +51,7 @@ def main() -> None:
     stages: dict[str, float] = {}
     t0 = time.perf_counter()
     kinds = []
-    for i in range(args.n):
-        _, y, meta = ds.sample(i)
+    for _, (_, y, meta) in ds.generate(range(args.n)):  # as a worker makes them (dataset.generation_batch)
         kinds.append(int(y))
         for k, v in meta["timings_ms"].items():
             stages[k] = stages.get(k, 0.0) + v / args.n
@@ -60,8 +59,8 @@ def main() -> None:
 
     prof = cProfile.Profile()
     prof.enable()
-    for i in range(args.n, 2 * args.n):
-        ds.sample(i)
+    for _ in ds.generate(range(args.n, 2 * args.n)):
+        pass
     prof.disable()
     st = pstats.Stats(prof)
     total = sum(v[2] for v in st.stats.values())  # tottime over every function
