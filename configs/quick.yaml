@@ -1,7 +1,7 @@
-# Quick CPU run: about an hour on the 2-core development CPU (63 minutes with the
-# test suite running beside it for 40 of them), clip generation included, then the
-# last epoch's model (train.test_checkpoint: last) is scored on 2,000 clips of
-# the synthetic test split.
+# Quick CPU run: 34 minutes on an idle 2-core CPU (46-63 on loaded ones), clip
+# generation and scoring included: at the end the last epoch's model
+# (train.test_checkpoint: last) is scored on 2,000 clips of the synthetic test
+# split.
 #   time python train.py --config configs/quick.yaml      (writes runs/quick/)
 #   thermalsynth-train --config quick                     (the same, installed from a wheel)
 # Scene, post-processing and motions are the paper's; the appearance and the
