@@ -132,6 +132,7 @@ train:
   warmup_fraction: 0.15
   passes: 1                 # or auto: replay from memory while the generator works (trainer.py)
   max_passes: 8
+  replays_per_fresh: null   # with passes: auto, an integer: exactly that many replayed steps per fresh batch (the same run on any machine)
   lr: 0.001
   momentum: 0.9
   weight_decay: 0.0
