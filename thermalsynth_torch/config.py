@@ -363,7 +363,8 @@ class TrainConfig:
                                "the next one is not ready, the step trains on batches drawn from the epoch's "
                                "store, at most max_passes uses per clip on average (thermalsynth_torch.trainer)")
     max_passes: int = _f(8, ge=1, le=100, doc="passes: auto: at most this many steps per fresh batch (the first "
-                                              "on the batch itself, the rest replayed)")
+                                              "on the batch itself, the rest replayed); not read where "
+                                              "replays_per_fresh is set")
     replays_per_fresh: int | None = _f(None, ge=0, le=99,
                                        doc="passes: auto: exactly this many replayed steps after every fresh "
                                            "batch, so the run's steps do not depend on how fast the machine "
