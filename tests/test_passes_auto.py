@@ -83,13 +83,19 @@ def test_schedule_of_auto_follows_the_fresh_batches():
 SLOW_S = 0.05
 
 
-def _slow_sample(self, indices):  # the generator slower than the tiny net's step: replays fill the gaps
-    for item in _real_generate(self, indices):
-        time.sleep(SLOW_S)
-        yield item
-
-
 _real_generate = ClipStream.generate
+
+
+def _delayed_generate(seconds):
+    """``ClipStream.generate`` with ``seconds`` more per sample."""
+    def generate(self, indices):
+        for item in _real_generate(self, indices):
+            time.sleep(seconds)
+            yield item
+    return generate
+
+
+_slow_sample = _delayed_generate(SLOW_S)  # the generator slower than the tiny net's step: replays fill the gaps
 
 
 def _fresh_and_replayed(steps, before=0):
@@ -175,14 +181,6 @@ def test_auto_under_ddp_keeps_the_ranks_in_step(tmp_path):
         for s in replayed:
             assert set(s["indices"]) <= set(fresh[-1])
     assert sorted(fresh[0] + fresh[1]) == list(range(64)) and not set(fresh[0]) & set(fresh[1])
-
-
-def _delayed_generate(seconds):
-    def generate(self, indices):
-        for item in _real_generate(self, indices):
-            time.sleep(seconds)
-            yield item
-    return generate
 
 
 def test_replays_per_fresh_gives_the_same_steps_and_model_at_any_generator_speed(tmp_path, monkeypatch):
