@@ -87,10 +87,6 @@ class _FakeBody:
     def __init__(self):
         self.calls = []
 
-    def posed_meshes(self, phen, poses, lod):
-        self.calls.append(1)
-        return [phen] * len(poses)
-
     def posed_meshes_many(self, requests):
         self.calls.append(len(requests))
         return [[phen] * len(poses) for phen, poses, _ in requests]
