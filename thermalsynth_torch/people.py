@@ -480,10 +480,6 @@ class _LodModel:
 
     # ---- per call
 
-    def skin(self, rest: _RestBody, rotvecs: np.ndarray) -> torch.Tensor:
-        """(B, len(JOINTS), 3) body-frame rotation vectors -> (B, V, 3) vertices."""
-        return self.skin_many([rest], [rotvecs])
-
     def skin_many(self, rests: Sequence[_RestBody], rotvecs: Sequence[np.ndarray]) -> torch.Tensor:
         """Several bodies in one call: body ``k`` (``rests[k]``) in each of its
         poses ``rotvecs[k]`` (B_k, len(JOINTS), 3) -> (sum B_k, V, 3) vertices,
