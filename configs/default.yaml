@@ -133,6 +133,9 @@ train:
   passes: 1                 # or auto: replay from memory while the generator works (trainer.py)
   max_passes: 8
   replays_per_fresh: null   # with passes: auto, an integer: exactly that many replayed steps per fresh batch (the same run on any machine)
+  augment_gain: [1.0, 1.0]  # photometric jitter of each training step's clips (thermalsynth_torch.augment): gain,
+  augment_gamma: [1.0, 1.0] # gamma (both log-uniform) and offset in 8-bit levels, per clip and use; all identity: off
+  augment_offset: [0.0, 0.0]
   lr: 0.001
   momentum: 0.9
   weight_decay: 0.0

@@ -371,6 +371,13 @@ class TrainConfig:
                                            "makes clips (the step waits for the generator where it is slower; "
                                            "the same steps on any machine); null: as many as fit while the "
                                            "next fresh batch is made, at most max_passes - 1")
+    augment_gain: tuple = _f((1.0, 1.0), range=True, gt=0.0, le=4.0,
+                             doc="photometric jitter of every training step's clips (thermalsynth_torch.augment): "
+                                 "gain, log-uniform per clip and use; [1, 1] with the two below: off")
+    augment_gamma: tuple = _f((1.0, 1.0), range=True, gt=0.0, le=4.0,
+                              doc="photometric jitter: gamma, log-uniform per clip and use")
+    augment_offset: tuple = _f((0.0, 0.0), range=True, ge=-128.0, le=128.0,
+                               doc="photometric jitter: offset, uniform per clip and use, 8-bit levels")
     val_size: int = _f(34596, ge=2, doc="fixed synthetic validation samples (paper: 17,298 per class)")
     test_size: int = _f(2000, ge=0, doc="synthetic test samples evaluated after training (0: skip)")
     test_checkpoint: str = _f("best", choices=("best", "last"),

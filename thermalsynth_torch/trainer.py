@@ -42,6 +42,7 @@ import torch
 from torch import Tensor, nn
 from torch.utils.data import DataLoader, get_worker_info
 
+from .augment import PhotometricJitter
 from .checkpoint import atomic_save, atomic_write_text, checkpoint_dict, read_checkpoint, rng_state, set_rng_state
 from .config import Config, ConfigError
 from .dataset import ThermalSynthDataset, shard_blocks
@@ -518,6 +519,7 @@ class Trainer:
             self.model = self.model.to(memory_format=torch.channels_last)
         self.opt = make_optimizer(self.model, tc)
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp and d.device.type == "cuda")
+        self.jitter = PhotometricJitter.from_config(tc)
         # One epoch: ``passes`` passes over the stream's batches, the first streamed, the rest replayed.
         self.pass_steps = steps_per_epoch(cfg.dataset.epoch_size, tc.batch_size, d.world, shards_per_rank(cfg))
         # passes: auto: an epoch is its pass_steps fresh batches plus however many replayed steps fit
@@ -860,7 +862,13 @@ class Trainer:
         at = self.pos.epoch * self.steps + max(self.pos.fresh - 1, 0) if self.auto else self.pos.global_step
         for group in self.opt.param_groups:
             group["lr"] = learning_rate(self.tc, at, self.total_steps)
-        x = prepare(x.to(d.device, non_blocking=True), self.tc.channels_last)
+        x = x.to(d.device, non_blocking=True)
+        if not self.jitter.identity:
+            # Drawn from (seed, epoch, rank, step): the same jitter on a rerun or a resume at any speed.
+            seed = np.random.SeedSequence([self.cfg.seed, self.pos.epoch, d.rank, self.pos.global_step,
+                                           0xA06]).generate_state(2)
+            x = self.jitter(x, torch.Generator().manual_seed(int(seed[0]) << 32 | int(seed[1])))
+        x = prepare(x, self.tc.channels_last)
         y = y.to(d.device, non_blocking=True)
         with autocast(d.device, self.amp):
             logits = self.net(x)
