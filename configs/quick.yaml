@@ -35,7 +35,10 @@
 #   on the current one (AVX-512 without BF16), so it is off.
 # Results (synthetic and real-background) and run time: README, "Results".
 # benchmarks/detector_variants.py compares architectures on the same clips,
-# scored on the validation split.
+# scored on the validation split; benchmarks/recipe_variants.py compares recipe
+# changes (photometric jitter, shifts, width, weight decay) with fewer distinct
+# clips, on this config's clips, scored on the validation split and the real
+# composites (README, "What the recipe can still buy").
 train:
   model: thermalsynth_torch.models:small_cnn
   optimizer: adamw

@@ -1,0 +1,273 @@
+"""What the training recipe can still buy against what more clips buy, on the
+clips of one config, scored on its validation split and on the real composites.
+
+Generates once (two DataLoader workers, one torch thread each) ``--train``
+training clips of ``--config`` (epoch 0 of its training split), ``--score``
+clips of its validation split, and ``--real`` clips of its test split
+composited onto the real frames of ``--real-dir`` under the ``still`` and
+``shaken`` conditions of ``evaluate.py --real-backgrounds``
+(:mod:`thermalsynth_torch.realeval`). Then trains each variant on them with
+the config's recipe (optimizer, learning rate and schedule, weight decay,
+batch) on the schedule of ``train.passes: auto`` with
+``train.replays_per_fresh``: each training clip streamed once in order, each
+fresh batch followed by that many batches replayed from the clips seen so far,
+the learning rate following the fresh batches. One epoch: the onecycle runs
+over this one store (the quick run has two, 20,000 clips).
+
+Variants (``--variants``):
+
+* ``base``: the config's model and recipe;
+* ``photo``: each training batch with a per-clip gain (x0.8-1.25), gamma
+  (x0.8-1.25) and offset (+-15.3 levels) before the step: the trainer's
+  ``train.augment_*`` (:mod:`thermalsynth_torch.augment`);
+* ``shift`` (this benchmark only): each training clip moved by up to 3 px each way (edges repeated);
+* ``photo_shift``: both; ``flip``: half the clips mirrored left-right (puts
+  the quay on the other side: not a view the camera has);
+* ``width12``: ``small_cnn`` at width 12 (1.5x the channels, 2.2x the
+  parameters); ``full_res``: ``small_cnn_full_res``;
+* ``wd05``: weight decay 0.05 instead of the config's;
+* ``data_half`` / ``data_quarter``: the first 1/2 or 1/4 of the training clips
+  with proportionally more replays, so the same steps as ``base`` on less
+  data: how accuracy grows with the number of distinct clips.
+
+Prints a table and writes ``--out`` (default
+benchmarks/results/recipe_variants.json).
+
+    python benchmarks/recipe_variants.py [--config configs/quick.yaml] [--train 10000] [--score 1500]
+        [--real 1000] [--real-dir ../shared/data/ltd] [--seeds 0] [--variants base photo ...] [--cache DIR]
+
+``--cache DIR`` keeps the generated clips (``{set}_x.npy``, ``{set}_y.npy``,
+``{set}_meta.json``; 0.64 GB per 10,000 clips) and reads them back when they
+are there. The machine is shared: the training seconds are for ratios within
+one run.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+from thermalsynth_torch import load_config  # noqa: E402
+from thermalsynth_torch.augment import PhotometricJitter  # noqa: E402
+from thermalsynth_torch.config import Config  # noqa: E402
+from thermalsynth_torch.dataset import ThermalSynthDataset  # noqa: E402
+from thermalsynth_torch.models import FallDetector, build_model, small_cnn, small_cnn_full_res  # noqa: E402
+from thermalsynth_torch.realeval import condition_config  # noqa: E402
+from thermalsynth_torch.trainer import learning_rate, make_optimizer  # noqa: E402
+
+VARIANTS: dict[str, dict] = {
+    "base": {},
+    "photo": {"augment": ("photo",)},
+    "shift": {"augment": ("shift",)},
+    "photo_shift": {"augment": ("photo", "shift")},
+    "flip": {"augment": ("flip",)},
+    "width12": {"model": lambda: small_cnn(2, 3, width=12)},
+    "full_res": {"model": lambda: small_cnn_full_res(2, 3)},
+    "wd05": {"weight_decay": 0.05},
+    "data_half": {"data_share": 2},
+    "data_quarter": {"data_share": 4},
+}
+SHIFT_PX = 3
+PHOTO = PhotometricJitter(gain=(0.8, 1.25), gamma=(0.8, 1.25), offset_levels=(-0.06 * 255, 0.06 * 255))
+"""``photo``: ``train.augment_gain: [0.8, 1.25]``, ``augment_gamma: [0.8, 1.25]``, ``augment_offset: [-15.3, 15.3]``."""
+
+
+# --------------------------------------------------------------------------- clips
+
+
+def _collate(batch):
+    clips, labels, metas = zip(*batch, strict=True)
+    return (torch.stack([(torch.as_tensor(c) * 255).round().to(torch.uint8) for c in clips]),
+            torch.as_tensor(labels),
+            [(m["kind"], m["phase"], bool(m["mannequin"]), int(m["visible_px"]), float(m["visible_contrast"]))
+             for m in metas])
+
+
+def _one_thread(_worker_id: int) -> None:
+    torch.set_num_threads(1)
+
+
+def generate(cfg: Config, split: str, n: int) -> tuple[np.ndarray, np.ndarray, list]:
+    """``n`` clips of ``split`` as uint8 levels (N, T, H, W), their labels and
+    ``(kind, phase, mannequin, visible_px, visible_contrast)``."""
+    ds = ThermalSynthDataset(cfg, split=split, num_samples=n, return_meta=True, block=32)
+    dl = torch.utils.data.DataLoader(ds, batch_size=32, num_workers=2, collate_fn=_collate,
+                                     multiprocessing_context="fork", worker_init_fn=_one_thread)
+    xs, ys, metas = [], [], []
+    for x, y, m in dl:
+        xs.append(x)
+        ys.append(y)
+        metas += m
+    return torch.cat(xs).numpy(), torch.cat(ys).numpy(), metas
+
+
+def clip_sets(cfg: Config, args: argparse.Namespace) -> dict[str, tuple[np.ndarray, np.ndarray, list]]:
+    """The training, validation and (where ``--real-dir`` exists) real-composite sets, from the cache or made."""
+    todo = {"train": (cfg, "train", args.train), "val": (cfg, "val", args.score)}
+    if Path(args.real_dir).is_dir():
+        for cond in ("still", "shaken"):
+            todo[cond] = (condition_config(cfg, args.real_dir, cond), "test", args.real)
+    else:
+        print(f"--real-dir {args.real_dir}: not a folder; scoring on the validation split only")
+    out = {}
+    for name, (c, split, n) in todo.items():
+        files = [args.cache / f"{name}_{k}" for k in ("x.npy", "y.npy", "meta.json")] if args.cache else None
+        if files and all(f.exists() for f in files):
+            x, y, meta = np.load(files[0]), np.load(files[1]), json.loads(files[2].read_text())
+            if len(y) != n:
+                raise SystemExit(f"--cache {args.cache}: {name} holds {len(y)} clips, not {n}")
+        else:
+            t0 = time.perf_counter()
+            x, y, meta = generate(c, split, n)
+            print(f"generated {n} {name} clips in {time.perf_counter() - t0:.0f} s", flush=True)
+            if files:
+                args.cache.mkdir(parents=True, exist_ok=True)
+                np.save(files[0], x)
+                np.save(files[1], y)
+                files[2].write_text(json.dumps(meta))
+        out[name] = (x, y, meta)
+    return out
+
+
+# --------------------------------------------------------------------------- augmentation
+
+
+def augment(x: torch.Tensor, kinds: tuple[str, ...], gen: torch.Generator) -> torch.Tensor:
+    """``x`` (B, T, H, W) in [0, 1] with the ``kinds`` of augmentation drawn per clip from ``gen``."""
+    n = x.shape[0]
+    if "flip" in kinds:
+        x = torch.where((torch.rand(n, generator=gen) < 0.5)[:, None, None, None], x.flip(-1), x)
+    if "photo" in kinds:
+        x = PHOTO(x, gen)
+    if "shift" in kinds:
+        h, w = x.shape[-2:]
+        padded = F.pad(x, (SHIFT_PX,) * 4, mode="replicate")
+        dy, dx = (torch.randint(0, 2 * SHIFT_PX + 1, (n,), generator=gen) for _ in range(2))
+        x = torch.stack([padded[i, :, dy[i]:dy[i] + h, dx[i]:dx[i] + w] for i in range(n)])
+    return x
+
+
+# --------------------------------------------------------------------------- train and score
+
+
+def train_and_score(name: str, seed: int, cfg: Config, sets: dict) -> dict:
+    spec = VARIANTS[name]
+    tc = cfg.train
+    if "weight_decay" in spec:
+        tc = dataclasses.replace(tc, weight_decay=spec["weight_decay"])
+    replays = tc.replays_per_fresh if tc.replays_per_fresh is not None else 4
+    share = spec.get("data_share", 1)
+    torch.manual_seed(seed)
+    if "model" in spec:
+        model = FallDetector(spec["model"](), name, tc.num_classes, cfg.clip.n_frames)
+    else:
+        model = build_model(tc.model, tc.num_classes, cfg.clip.n_frames)
+    opt = make_optimizer(model, tc)
+    x_all, y_all, _ = sets["train"]
+    n_clips = len(y_all) // share
+    x, y = torch.from_numpy(x_all[:n_clips]), torch.from_numpy(y_all[:n_clips])
+    b = tc.batch_size
+    fresh = n_clips // b
+    per_fresh = (1 + replays) * share  # the same steps as base on 1/share of the clips
+    gen = torch.Generator().manual_seed(seed + 1000)
+    model.train()
+    t0 = time.perf_counter()
+    for f in range(fresh):
+        for group in opt.param_groups:
+            group["lr"] = learning_rate(tc, f, fresh)
+        for r in range(per_fresh):
+            idx = torch.arange(f * b, (f + 1) * b) if r == 0 else torch.randint(0, (f + 1) * b, (b,), generator=gen)
+            xb = x[idx].float() / 255
+            if "augment" in spec:
+                xb = augment(xb, spec["augment"], gen)
+            loss = nn.functional.cross_entropy(model(xb), y[idx])
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+    row = {"variant": name, "seed": seed, "params": sum(p.numel() for p in model.parameters()),
+           "train_clips": n_clips, "steps": fresh * per_fresh, "train_seconds": time.perf_counter() - t0}
+    model.eval()
+    with torch.no_grad():
+        for set_name, (xs, ys, metas) in sets.items():
+            if set_name == "train":
+                continue
+            xt = torch.from_numpy(xs)
+            prob = torch.cat([torch.softmax(model(xt[i:i + 250].float() / 255), 1)[:, 1]
+                              for i in range(0, len(xt), 250)]).numpy()
+            row[set_name] = scores(prob >= 0.5, ys, metas)
+    return row
+
+
+def scores(pred: np.ndarray, y: np.ndarray, metas: list) -> dict:
+    """Accuracy, sensitivity, specificity, the after-entry and mannequin falls found, false alarms on empty water."""
+    fall = y == 1
+    kind = np.array([m[0] for m in metas])
+    phase = np.array([m[1] for m in metas])
+    mannequin = np.array([m[2] for m in metas], bool)
+
+    def share(sel: np.ndarray) -> float | None:
+        return float(pred[sel].mean()) if sel.any() else None
+    return {"accuracy": float((pred == y).mean()), "sensitivity": share(fall), "specificity": 1 - share(~fall),
+            "after_entry_found": share(fall & (phase == "after_entry")), "mannequin_found": share(fall & mannequin),
+            "n_after_entry": int((fall & (phase == "after_entry")).sum()), "n_mannequin": int((fall & mannequin).sum()),
+            "false_alarms_empty": int(pred[kind == "empty"].sum()), "n_empty": int((kind == "empty").sum())}
+
+
+def _pct(v: float | None) -> str:
+    return "-" if v is None else f"{100 * v:.1f}"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", default=str(ROOT / "configs" / "quick.yaml"))
+    ap.add_argument("--train", type=int, default=10000)
+    ap.add_argument("--score", type=int, default=1500, help="validation clips")
+    ap.add_argument("--real", type=int, default=1000, help="real-composite clips per condition")
+    ap.add_argument("--real-dir", default=str(ROOT.parent / "shared" / "data" / "ltd"))
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0])
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    ap.add_argument("--cache", type=Path)
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "recipe_variants.json")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    cfg = load_config(args.config)
+    sets = clip_sets(cfg, args)
+    torch.set_num_threads(2)
+    cols = [s for s in ("val", "still", "shaken") if s in sets]
+    print(f"{'variant':13s} seed  steps  train s | " + " | ".join(
+        f"{c}: acc sens spec after mann FA" for c in cols), flush=True)
+    rows = []
+    for seed in args.seeds:
+        for name in args.variants:
+            r = train_and_score(name, seed, cfg, sets)
+            rows.append(r)
+            cells = []
+            for c in cols:
+                s = r[c]
+                cells.append(" ".join(_pct(s[k]) for k in ("accuracy", "sensitivity", "specificity",
+                                                            "after_entry_found", "mannequin_found"))
+                             + f" {s['false_alarms_empty']}/{s['n_empty']}")
+            print(f"{name:13s} {seed:4d} {r['steps']:6d} {r['train_seconds']:8.0f} | " + " | ".join(cells), flush=True)
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            args.out.write_text(json.dumps({"meta": {
+                "config": args.config, "train": args.train, "score_val": args.score, "real": args.real,
+                "real_dir": args.real_dir if "still" in sets else None, "torch": torch.__version__,
+                "threads": torch.get_num_threads(), "threshold": 0.5}, "rows": rows}, indent=1))
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
