@@ -220,7 +220,9 @@ def scores(pred: np.ndarray, y: np.ndarray, metas: list) -> dict:
 
     def share(sel: np.ndarray) -> float | None:
         return float(pred[sel].mean()) if sel.any() else None
-    return {"accuracy": float((pred == y).mean()), "sensitivity": share(fall), "specificity": 1 - share(~fall),
+    alarms = share(~fall)
+    return {"accuracy": float((pred == y).mean()), "sensitivity": share(fall),
+            "specificity": None if alarms is None else 1 - alarms,
             "after_entry_found": share(fall & (phase == "after_entry")), "mannequin_found": share(fall & mannequin),
             "n_after_entry": int((fall & (phase == "after_entry")).sum()), "n_mannequin": int((fall & mannequin).sum()),
             "false_alarms_empty": int(pred[kind == "empty"].sum()), "n_empty": int((kind == "empty").sum())}
