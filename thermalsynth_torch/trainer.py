@@ -248,6 +248,13 @@ class ReplayStore:
 # --------------------------------------------------------------------------- optimiser
 
 
+def seeded_generator(*entropy: int) -> torch.Generator:
+    """A torch generator seeded with 64 bits of ``numpy.random.SeedSequence(entropy)``: the
+    trainer's draws as a pure function of (seed, epoch, rank, ...), whatever the timing."""
+    s = np.random.SeedSequence(list(entropy)).generate_state(2)
+    return torch.Generator().manual_seed(int(s[0]) << 32 | int(s[1]))
+
+
 def make_optimizer(model: nn.Module, tc) -> torch.optim.Optimizer:
     """``train.optimizer``: SGD with momentum (the paper's) or AdamW."""
     if tc.optimizer == "adamw":
@@ -740,9 +747,8 @@ class Trainer:
         anew: not the uninterrupted run's replays)."""
         d, tc, pos = self.d, self.tc, self.pos
         stream, bar = self._epoch_start(0, self.pass_steps, pos.fresh, f"epoch {pos.epoch} (fresh)")
-        seed = np.random.SeedSequence([self.cfg.seed, pos.epoch, d.rank, pos.fresh, 0xA070]).generate_state(2)
         store = ReplayStore(self.pass_steps * tc.batch_size,
-                            torch.Generator().manual_seed(int(seed[0]) << 32 | int(seed[1])))
+                            seeded_generator(self.cfg.seed, pos.epoch, d.rank, pos.fresh, 0xA070))
         # The loader's iterator (and its forked workers) is made here, in the main thread; with no
         # workers nothing would run beside the step, so every step takes the next fresh batch.
         batches = self._batches(iter(make_loader(stream, self.cfg, d.device)))
@@ -805,9 +811,7 @@ class Trainer:
     def _replay_order(self, n: int, p: int) -> Tensor:
         """Permutation of the ``n`` stored samples for replay pass ``p`` (a
         function of seed, epoch, pass and rank only)."""
-        seed = np.random.SeedSequence([self.cfg.seed, self.pos.epoch, p, self.d.rank]).generate_state(2)
-        g = torch.Generator().manual_seed(int(seed[0]) << 32 | int(seed[1]))
-        return torch.randperm(n, generator=g)
+        return torch.randperm(n, generator=seeded_generator(self.cfg.seed, self.pos.epoch, p, self.d.rank))
 
     def _train_batch(self, x: Tensor, y: Tensor, idx: Tensor, bar) -> bool:
         """One step on this batch and its bookkeeping; False when a stop was asked for."""
@@ -865,9 +869,7 @@ class Trainer:
         x = x.to(d.device, non_blocking=True)
         if not self.jitter.identity:
             # Drawn from (seed, epoch, rank, step): the same jitter on a rerun or a resume at any speed.
-            seed = np.random.SeedSequence([self.cfg.seed, self.pos.epoch, d.rank, self.pos.global_step,
-                                           0xA06]).generate_state(2)
-            x = self.jitter(x, torch.Generator().manual_seed(int(seed[0]) << 32 | int(seed[1])))
+            x = self.jitter(x, seeded_generator(self.cfg.seed, self.pos.epoch, d.rank, self.pos.global_step, 0xA06))
         x = prepare(x, self.tc.channels_last)
         y = y.to(d.device, non_blocking=True)
         with autocast(d.device, self.amp):
