@@ -26,6 +26,10 @@ Variants (``--variants``):
 * ``width12``: ``small_cnn`` at width 12 (1.5x the channels, 2.2x the
   parameters); ``full_res``: ``small_cnn_full_res``;
 * ``wd05``: weight decay 0.05 instead of the config's;
+* ``ema``: the ``base`` training, scored also with exponential moving
+  averages of its weights and batch-norm statistics (decays 0.99, 0.995,
+  0.998 per step; ``torch.optim.swa_utils.AveragedModel``): rows ``base``
+  (the same run's own weights) and ``ema0.99`` ...;
 * ``data_half`` / ``data_quarter``: the first 1/2 or 1/4 of the training clips
   with proportionally more replays, so the same steps as ``base`` on less
   data: how accuracy grows with the number of distinct clips.
@@ -35,6 +39,12 @@ benchmarks/results/recipe_variants.json).
 
     python benchmarks/recipe_variants.py [--config configs/quick.yaml] [--train 10000] [--score 1500]
         [--real 1000] [--real-dir ../shared/data/ltd] [--seeds 0] [--variants base photo ...] [--cache DIR]
+        [--also-val DIR] [overrides ...]
+
+``overrides`` (``key=value``) change the config every clip set is made
+with, e.g. ``background.n_clips=256 dataset.background_cache=256`` (the
+backgrounds before this stop: 256 procedural clips shared by every split);
+``--also-val DIR`` scores the validation clips of another cache too.
 
 ``--cache DIR`` keeps the generated clips (``{set}_x.npy``, ``{set}_y.npy``,
 ``{set}_meta.json``; 0.64 GB per 10,000 clips) and reads them back when they
@@ -55,6 +65,7 @@ import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -77,6 +88,7 @@ VARIANTS: dict[str, dict] = {
     "width12": {"model": lambda: small_cnn(2, 3, width=12)},
     "full_res": {"model": lambda: small_cnn_full_res(2, 3)},
     "wd05": {"weight_decay": 0.05},
+    "ema": {"ema": (0.99, 0.995, 0.998)},
     "data_half": {"data_share": 2},
     "data_quarter": {"data_share": 4},
 }
@@ -163,7 +175,7 @@ def augment(x: torch.Tensor, kinds: tuple[str, ...], gen: torch.Generator) -> to
 # --------------------------------------------------------------------------- train and score
 
 
-def train_and_score(name: str, seed: int, cfg: Config, sets: dict) -> dict:
+def train_and_score(name: str, seed: int, cfg: Config, sets: dict) -> list[dict]:
     spec = VARIANTS[name]
     tc = cfg.train
     if "weight_decay" in spec:
@@ -176,6 +188,8 @@ def train_and_score(name: str, seed: int, cfg: Config, sets: dict) -> dict:
     else:
         model = build_model(tc.model, tc.num_classes, cfg.clip.n_frames)
     opt = make_optimizer(model, tc)
+    averages = {f"ema{d:g}": AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(d), use_buffers=True)
+                for d in spec.get("ema", ())}
     x_all, y_all, _ = sets["train"]
     n_clips = len(y_all) // share
     x, y = torch.from_numpy(x_all[:n_clips]), torch.from_numpy(y_all[:n_clips])
@@ -197,8 +211,18 @@ def train_and_score(name: str, seed: int, cfg: Config, sets: dict) -> dict:
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-    row = {"variant": name, "seed": seed, "params": sum(p.numel() for p in model.parameters()),
-           "train_clips": n_clips, "steps": fresh * per_fresh, "train_seconds": time.perf_counter() - t0}
+            for avg in averages.values():
+                avg.update_parameters(model)
+    seconds = time.perf_counter() - t0
+    rows = []
+    for label, net in [("base" if averages else name, model), *averages.items()]:
+        rows.append(score(net, label, seed, sets, {"train_clips": n_clips, "steps": fresh * per_fresh,
+                                                   "train_seconds": seconds}))
+    return rows
+
+
+def score(model: nn.Module, name: str, seed: int, sets: dict, extra: dict) -> dict:
+    row = {"variant": name, "seed": seed, "params": sum(p.numel() for p in model.parameters()), **extra}
     model.eval()
     with torch.no_grad():
         for set_name, (xs, ys, metas) in sets.items():
@@ -242,30 +266,36 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     ap.add_argument("--cache", type=Path)
+    ap.add_argument("--also-val", type=Path, metavar="DIR",
+                    help="also score the validation clips of another --cache DIR (as val_other): e.g. those of "
+                         "the config without the overrides")
+    ap.add_argument("overrides", nargs="*", help="config overrides for every clip set (use a --cache of their own)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "recipe_variants.json")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    cfg = load_config(args.config)
+    cfg = load_config(args.config, args.overrides)
     sets = clip_sets(cfg, args)
+    if args.also_val is not None:
+        f = [args.also_val / f"val_{k}" for k in ("x.npy", "y.npy", "meta.json")]
+        sets["val_other"] = (np.load(f[0]), np.load(f[1]), json.loads(f[2].read_text()))
     torch.set_num_threads(2)
-    cols = [s for s in ("val", "still", "shaken") if s in sets]
+    cols = [s for s in ("val", "val_other", "still", "shaken") if s in sets]
     print(f"{'variant':13s} seed  steps  train s | " + " | ".join(
         f"{c}: acc sens spec after mann FA" for c in cols), flush=True)
     rows = []
     for seed in args.seeds:
         for name in args.variants:
-            r = train_and_score(name, seed, cfg, sets)
-            rows.append(r)
-            cells = []
-            for c in cols:
-                s = r[c]
-                cells.append(" ".join(_pct(s[k]) for k in ("accuracy", "sensitivity", "specificity",
+            for r in train_and_score(name, seed, cfg, sets):
+                rows.append(r)
+                cells = [" ".join(_pct(r[c][k]) for k in ("accuracy", "sensitivity", "specificity",
                                                             "after_entry_found", "mannequin_found"))
-                             + f" {s['false_alarms_empty']}/{s['n_empty']}")
-            print(f"{name:13s} {seed:4d} {r['steps']:6d} {r['train_seconds']:8.0f} | " + " | ".join(cells), flush=True)
+                         + f" {r[c]['false_alarms_empty']}/{r[c]['n_empty']}" for c in cols]
+                print(f"{r['variant']:13s} {seed:4d} {r['steps']:6d} {r['train_seconds']:8.0f} | "
+                      + " | ".join(cells), flush=True)
             args.out.parent.mkdir(parents=True, exist_ok=True)
             args.out.write_text(json.dumps({"meta": {
-                "config": args.config, "train": args.train, "score_val": args.score, "real": args.real,
+                "config": args.config, "overrides": args.overrides, "train": args.train, "score_val": args.score,
+                "real": args.real,
                 "real_dir": args.real_dir if "still" in sets else None, "torch": torch.__version__,
                 "threads": torch.get_num_threads(), "threshold": 0.5}, "rows": rows}, indent=1))
     print(f"wrote {args.out}")

@@ -13,6 +13,7 @@ DEFAULT_YAML_CHANGES = {
     ("shader", "display"): "agc",
     ("background", "frame_interval_s"): 0.04,
     ("background", "look"): "measured",
+    ("background", "n_clips"): 1000000,
     ("people", "preset"): "insulated",
     ("people", "contrast_range"): (0.5, 2.0),
     ("people", "mannequin_ratio"): 0.15,
@@ -30,6 +31,7 @@ DEFAULT_YAML_CHANGES = {
     ("dataset", "min_visible_contrast"): 16.0,
     ("dataset", "after_entry_windows"): 4,
     ("dataset", "keep_fall_phase"): True,
+    ("dataset", "background_cache"): 0,
 }
 
 
