@@ -1,4 +1,5 @@
-# Quick CPU run: 34 minutes on an idle 2-core CPU (46-63 on loaded ones), clip
+# Quick CPU run: 34 minutes on an idle 2-core CPU before each clip had a background
+# of its own (42 with the test suite beside it since; 46-63 on loaded ones), clip
 # generation and scoring included: at the end the last epoch's model
 # (train.test_checkpoint: last) is scored on 2,000 clips of the synthetic test
 # split.
