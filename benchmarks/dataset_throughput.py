@@ -20,9 +20,11 @@ Prints tables and writes benchmarks/results/dataset_throughput.json.
   steps fed from memory, on this one machine (they share its cores);
 * memory: resident set of one process after warm-up and after ``--long`` clips.
 
-The background cache (``dataset.background_cache``, 256 procedural clips) is
-filled before timing: in training it is full after the first minute of each
-worker, and the cold cost is printed apart.
+The background cache (``dataset.background_cache``: 256 procedural clips in
+the built-in default; none in the shipped configs, which draw from 1,000,000
+backgrounds) is filled before timing where there is one: in training it is
+full after the first minute of each worker, and the cold cost is printed
+apart.
 """
 from __future__ import annotations
 

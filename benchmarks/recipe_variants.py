@@ -28,8 +28,9 @@ Variants (``--variants``):
 * ``wd05``: weight decay 0.05 instead of the config's;
 * ``ema``: the ``base`` training, scored also with exponential moving
   averages of its weights and batch-norm statistics (decays 0.99, 0.995,
-  0.998 per step; ``torch.optim.swa_utils.AveragedModel``): rows ``base``
-  (the same run's own weights) and ``ema0.99`` ...;
+  0.998 per step; ``torch.optim.swa_utils.AveragedModel``): rows ``ema_raw``
+  (the run's own weights: the ``base`` row's, bit for bit) and ``ema0.99``
+  ... (their training seconds include the three averages' updates);
 * ``data_half`` / ``data_quarter``: the first 1/2 or 1/4 of the training clips
   with proportionally more replays, so the same steps as ``base`` on less
   data: how accuracy grows with the number of distinct clips.
@@ -39,12 +40,14 @@ benchmarks/results/recipe_variants.json).
 
     python benchmarks/recipe_variants.py [--config configs/quick.yaml] [--train 10000] [--score 1500]
         [--real 1000] [--real-dir ../shared/data/ltd] [--seeds 0] [--variants base photo ...] [--cache DIR]
-        [--also-val DIR] [overrides ...]
+        [--also-val DIR] [--set KEY=VALUE ...]
 
-``overrides`` (``key=value``) change the config every clip set is made
-with, e.g. ``background.n_clips=256 dataset.background_cache=256`` (the
+``--set`` (repeatable) changes the config every clip set is made with, e.g.
+``--set background.n_clips=256 --set dataset.background_cache=256`` (the
 backgrounds before this stop: 256 procedural clips shared by every split);
-``--also-val DIR`` scores the validation clips of another cache too.
+a ``--cache`` records the config and overrides it was made with and refuses
+others. ``--also-val DIR`` scores the validation clips of another cache too
+(as ``val_other``).
 
 ``--cache DIR`` keeps the generated clips (``{set}_x.npy``, ``{set}_y.npy``,
 ``{set}_meta.json``; 0.64 GB per 10,000 clips) and reads them back when they
@@ -134,6 +137,14 @@ def clip_sets(cfg: Config, args: argparse.Namespace) -> dict[str, tuple[np.ndarr
             todo[cond] = (condition_config(cfg, args.real_dir, cond), "test", args.real)
     else:
         print(f"--real-dir {args.real_dir}: not a folder; scoring on the validation split only")
+    if args.cache is not None:
+        made_with = {"config": str(Path(args.config).resolve()), "overrides": list(args.overrides)}
+        stamp = args.cache / "made_with.json"
+        if stamp.exists() and json.loads(stamp.read_text()) != made_with:
+            raise SystemExit(f"--cache {args.cache}: its clips were made with {stamp.read_text().strip()}, "
+                             f"not {json.dumps(made_with)}: use another --cache")
+        args.cache.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(json.dumps(made_with))
     out = {}
     for name, (c, split, n) in todo.items():
         files = [args.cache / f"{name}_{k}" for k in ("x.npy", "y.npy", "meta.json")] if args.cache else None
@@ -215,7 +226,7 @@ def train_and_score(name: str, seed: int, cfg: Config, sets: dict) -> list[dict]
                 avg.update_parameters(model)
     seconds = time.perf_counter() - t0
     rows = []
-    for label, net in [("base" if averages else name, model), *averages.items()]:
+    for label, net in [(f"{name}_raw" if averages else name, model), *averages.items()]:
         rows.append(score(net, label, seed, sets, {"train_clips": n_clips, "steps": fresh * per_fresh,
                                                    "train_seconds": seconds}))
     return rows
@@ -269,7 +280,8 @@ def main() -> None:
     ap.add_argument("--also-val", type=Path, metavar="DIR",
                     help="also score the validation clips of another --cache DIR (as val_other): e.g. those of "
                          "the config without the overrides")
-    ap.add_argument("overrides", nargs="*", help="config overrides for every clip set (use a --cache of their own)")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="a config override for every clip set (repeatable); a --cache remembers them")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "recipe_variants.json")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -277,6 +289,8 @@ def main() -> None:
     sets = clip_sets(cfg, args)
     if args.also_val is not None:
         f = [args.also_val / f"val_{k}" for k in ("x.npy", "y.npy", "meta.json")]
+        if not all(p.is_file() for p in f):
+            raise SystemExit(f"--also-val {args.also_val}: needs val_x.npy, val_y.npy and val_meta.json there")
         sets["val_other"] = (np.load(f[0]), np.load(f[1]), json.loads(f[2].read_text()))
     torch.set_num_threads(2)
     cols = [s for s in ("val", "val_other", "still", "shaken") if s in sets]
@@ -286,6 +300,7 @@ def main() -> None:
     for seed in args.seeds:
         for name in args.variants:
             for r in train_and_score(name, seed, cfg, sets):
+                r["overrides"] = list(args.overrides)
                 rows.append(r)
                 cells = [" ".join(_pct(r[c][k]) for k in ("accuracy", "sensitivity", "specificity",
                                                             "after_entry_found", "mannequin_found"))
@@ -294,7 +309,9 @@ def main() -> None:
                       + " | ".join(cells), flush=True)
             args.out.parent.mkdir(parents=True, exist_ok=True)
             args.out.write_text(json.dumps({"meta": {
-                "config": args.config, "overrides": args.overrides, "train": args.train, "score_val": args.score,
+                "config": args.config, "overrides": args.overrides,
+                "also_val": None if args.also_val is None else str(args.also_val), "train": args.train,
+                "score_val": args.score,
                 "real": args.real,
                 "real_dir": args.real_dir if "still" in sets else None, "torch": torch.__version__,
                 "threads": torch.get_num_threads(), "threshold": 0.5}, "rows": rows}, indent=1))

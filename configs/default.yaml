@@ -121,7 +121,7 @@ dataset:
   after_entry_windows: 4    # other frame windows of an invisible after-entry fall before a new fall (0.72x its time; 1: off)
   keep_fall_phase: true     # a redrawn fall keeps its phase: 37 % of the fall clips after entry, as drawn (false: 18.5 %); 1.22x per fall clip (README, "Which phases the falls show")
   generation_batch: 16      # samples a worker makes together, their bodies skinned in one call per round (the same samples for any value)
-  background_cache: 0       # no clip repeats (background.n_clips): nothing to keep
+  background_cache: 0       # backgrounds hardly repeat (background.n_clips): nothing worth keeping
   epoch_size: 138000
 train:
   model: alexnet
