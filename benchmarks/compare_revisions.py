@@ -3,7 +3,7 @@ session (the machine is shared: only ratios within one run mean anything).
 The fall motions alone (``fall_motion``: motion draws of the fall kinds in
 turn, no body or rendering), then fall, no-fall and the default mix clips,
 the dataset's stream in one process each (one torch thread, like one
-DataLoader worker), background cache warm. Each revision reads its own
+DataLoader worker), background cache warmed where there is one. Each revision reads its own
 ``--config`` (default ``configs/default.yaml``, the shipped default; ``builtin``
 for the built-in defaults the paper presets start from). Writes
 benchmarks/results/compare_revisions.json.

@@ -1,5 +1,5 @@
 """Where one worker's milliseconds go: cProfile over ``-n`` clips of the default
-mix in one process (one torch thread, background cache warm), grouped by
+mix in one process (one torch thread, background cache warmed where the config keeps one), grouped by
 pipeline stage and by function. Prints tables and writes
 benchmarks/results/profile_worker.json; docs/profile.md is written from it.
 
