@@ -54,7 +54,7 @@ for name, ov in (("fall", ["motion.fall_ratio=1.0"]), ("no_fall", ["motion.fall_
     for i in range(5):
         ds.sample(10**6 + i)
     st = ds._worker()
-    for j in range(min(len(st.source), ds.config.dataset.background_cache)):  # none where a clip's is new
+    for j in range(min(len(st.source), ds.config.dataset.background_cache)):  # nothing to warm without a cache
         _background(st, ds.config, j)
     t0 = time.perf_counter()
     for _ in ds:  # the stream a loader worker runs (a revision with dataset.generation_batch: clips together)

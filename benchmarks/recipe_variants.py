@@ -129,6 +129,15 @@ def generate(cfg: Config, split: str, n: int) -> tuple[np.ndarray, np.ndarray, l
     return torch.cat(xs).numpy(), torch.cat(ys).numpy(), metas
 
 
+def cache_files(folder: Path, name: str) -> list[Path]:
+    """The clips, labels and metadata files of set ``name`` in a ``--cache`` folder."""
+    return [folder / f"{name}_{k}" for k in ("x.npy", "y.npy", "meta.json")]
+
+
+def read_cached(files: list[Path]) -> tuple[np.ndarray, np.ndarray, list]:
+    return np.load(files[0]), np.load(files[1]), json.loads(files[2].read_text())
+
+
 def clip_sets(cfg: Config, args: argparse.Namespace) -> dict[str, tuple[np.ndarray, np.ndarray, list]]:
     """The training, validation and (where ``--real-dir`` exists) real-composite sets, from the cache or made."""
     todo = {"train": (cfg, "train", args.train), "val": (cfg, "val", args.score)}
@@ -147,9 +156,9 @@ def clip_sets(cfg: Config, args: argparse.Namespace) -> dict[str, tuple[np.ndarr
         stamp.write_text(json.dumps(made_with))
     out = {}
     for name, (c, split, n) in todo.items():
-        files = [args.cache / f"{name}_{k}" for k in ("x.npy", "y.npy", "meta.json")] if args.cache else None
+        files = cache_files(args.cache, name) if args.cache else None
         if files and all(f.exists() for f in files):
-            x, y, meta = np.load(files[0]), np.load(files[1]), json.loads(files[2].read_text())
+            x, y, meta = read_cached(files)
             if len(y) != n:
                 raise SystemExit(f"--cache {args.cache}: {name} holds {len(y)} clips, not {n}")
         else:
@@ -288,10 +297,10 @@ def main() -> None:
     cfg = load_config(args.config, args.overrides)
     sets = clip_sets(cfg, args)
     if args.also_val is not None:
-        f = [args.also_val / f"val_{k}" for k in ("x.npy", "y.npy", "meta.json")]
-        if not all(p.is_file() for p in f):
+        files = cache_files(args.also_val, "val")
+        if not all(f.is_file() for f in files):
             raise SystemExit(f"--also-val {args.also_val}: needs val_x.npy, val_y.npy and val_meta.json there")
-        sets["val_other"] = (np.load(f[0]), np.load(f[1]), json.loads(f[2].read_text()))
+        sets["val_other"] = read_cached(files)
     torch.set_num_threads(2)
     cols = [s for s in ("val", "val_other", "still", "shaken") if s in sets]
     print(f"{'variant':13s} seed  steps  train s | " + " | ".join(
@@ -311,8 +320,7 @@ def main() -> None:
             args.out.write_text(json.dumps({"meta": {
                 "config": args.config, "overrides": args.overrides,
                 "also_val": None if args.also_val is None else str(args.also_val), "train": args.train,
-                "score_val": args.score,
-                "real": args.real,
+                "score_val": args.score, "real": args.real,
                 "real_dir": args.real_dir if "still" in sets else None, "torch": torch.__version__,
                 "threads": torch.get_num_threads(), "threshold": 0.5}, "rows": rows}, indent=1))
     print(f"wrote {args.out}")

@@ -36,7 +36,7 @@ postprocess:
 background:
   source: procedural
   path: null
-  n_clips: 1000000          # a new procedural background for every clip: with 256 reused ones the detector learnt them (README, "Backgrounds: one per clip")
+  n_clips: 1000000          # each clip's background drawn from a million, not 256: with 256 reused ones the detector learnt them (README, "Backgrounds: one per clip")
   frame_interval_s: 0.04    # consecutive 25 FPS frames, as the real test sets (the paper's medians: 1 s)
   seed: 0
   look: measured            # procedural water covering the measured real range (docs/backgrounds.md)

@@ -73,7 +73,7 @@ shader:
   level: 0.0
   display: agc
 background:
-  n_clips: 1000000         # a new procedural background for every clip (README, "Backgrounds: one per clip")
+  n_clips: 1000000         # each clip's background drawn from a million, not 256 (README, "Backgrounds: one per clip")
   frame_interval_s: 0.04
   look: measured
 people:
