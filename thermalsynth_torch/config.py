@@ -99,6 +99,15 @@ class BackgroundConfig:
                                  doc="seconds between procedural frames: 1 = the paper's 1 FPS medians, "
                                      "0.04 = consecutive frames of the 25 FPS video the real test sets are cut from")
     seed: int = _f(0, ge=0, doc="seed of the procedural backgrounds")
+    reuse: int = _f(1, ge=1, le=1024,
+                    doc="source procedural (others ignore it, as they do n_clips): consecutive samples (index // "
+                        "reuse) share one background draw, so that a worker whose index blocks (the Dataset's "
+                        "block; train.py: the batch size) are a multiple of it makes each background once "
+                        "(1: a draw per sample)")
+    disjoint_splits: bool = _f(False, doc="source procedural (others ignore it): each split (train, val, test) "
+                                          "draws its backgrounds from its own third of the n_clips indices, so "
+                                          "that no test background is ever trained on (false: every split draws "
+                                          "from all of them)")
     look: str = _f("v1", choices=("v1", "measured"),
                    doc="procedural water look: v1 (the generator tuned by eye on four frames, the paper presets) or "
                        "measured (finer chop, point glints, broken contour glints: covers the measured real range, "
@@ -750,6 +759,10 @@ def _validate_semantics(cfg: Config) -> None:
                           f"person's contrast over the scene), got {cfg.shader.display!r}")
     if cfg.background.source in ("folder", "stills", "ltd") and not cfg.background.path:
         raise ConfigError(f"background.path: required when background.source is {cfg.background.source!r}")
+    bc = cfg.background
+    if bc.source == "procedural" and bc.disjoint_splits and bc.n_clips < 3:
+        raise ConfigError(f"background.n_clips: {bc.n_clips} cannot be split three ways "
+                          "(background.disjoint_splits needs at least 3)")
     if cfg.background.source == "mixed" and not cfg.background.mix:
         raise ConfigError("background.mix: required when background.source is 'mixed', e.g. "
                           "[[procedural, 0.8], [stills, 0.2, /data/frames]]")

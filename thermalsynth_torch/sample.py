@@ -264,16 +264,46 @@ def _render_person(st: WorkerState, person: Person, albedo_parts: np.ndarray,
     return albedo, part, mask
 
 
+BACKGROUND_STREAM = 0xB6
+"""Last entry of the entropy of a keyed background draw (:func:`background_index`),
+which keeps it apart from every sample's own ``[seed, split, index]`` stream."""
+
+
+def background_index(cfg: Config, split_id: int, index: int, n_clips: int) -> int:
+    """The procedural background of sample ``index`` of split ``split_id`` (0 train, 1 val,
+    2 test) under ``background.reuse`` / ``background.disjoint_splits``: drawn
+    uniformly from ``numpy.random.default_rng([seed, split_id, index // reuse,
+    BACKGROUND_STREAM])`` over ``[0, n_clips)``, or with disjoint splits over the
+    indices congruent to ``split_id`` modulo 3. A function of the key alone, so
+    samples that share a key share the background in any worker."""
+    bc = cfg.background
+    rng = np.random.default_rng([cfg.seed, int(split_id), int(index) // bc.reuse, BACKGROUND_STREAM])
+    if not bc.disjoint_splits:
+        return int(rng.integers(n_clips))
+    own = (n_clips - split_id + 2) // 3  # how many of 0..n_clips-1 are congruent to split_id mod 3
+    return int(rng.integers(own)) * 3 + int(split_id)
+
+
+def background_cache_size(cfg: Config) -> int:
+    """Clips a worker keeps: ``dataset.background_cache``, and with ``background.reuse``
+    > 1 at least the backgrounds of the samples in flight (``dataset.generation_batch``)."""
+    n = cfg.dataset.background_cache
+    if cfg.background.source == "procedural" and cfg.background.reuse > 1:
+        n = max(n, -(-cfg.dataset.generation_batch // cfg.background.reuse) + 2)
+    return n
+
+
 def _background(st: WorkerState, cfg: Config, index: int) -> BackgroundClip:
-    """Background clip ``index`` through the worker's LRU cache (``dataset.background_cache`` clips)."""
+    """Background clip ``index`` through the worker's LRU cache (:func:`background_cache_size` clips)."""
     cache = st.bg_cache
     if index in cache:
         cache.move_to_end(index)
         return cache[index]
     clip = st.source.clip(index, cfg.clip.n_frames)
-    if cfg.dataset.background_cache > 0:
+    keep = background_cache_size(cfg)
+    if keep > 0:
         cache[index] = clip
-        while len(cache) > cfg.dataset.background_cache:
+        while len(cache) > keep:
             cache.popitem(last=False)
     return clip
 
@@ -839,7 +869,9 @@ def render_sample_steps(cfg: Config, st: WorkerState, rng: np.random.Generator, 
     timer = _Timer()
     mc = cfg.motion
     want_fall = bool(rng.uniform() < mc.fall_ratio)
-    bg_index = int(rng.integers(len(st.source)))
+    bg_index = int(rng.integers(len(st.source)))  # drawn in every mode: the sample's later draws stay the same
+    if cfg.background.source == "procedural" and (cfg.background.reuse > 1 or cfg.background.disjoint_splits):
+        bg_index = background_index(cfg, split_id, seed, len(st.source))
     bg = _background(st, cfg, bg_index)
     frames = bg.frames.astype(np.float32)
     t, h, w = frames.shape
