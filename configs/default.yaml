@@ -40,8 +40,8 @@ background:
   frame_interval_s: 0.04    # consecutive 25 FPS frames, as the real test sets (the paper's medians: 1 s)
   seed: 0
   look: measured            # procedural water covering the measured real range (docs/backgrounds.md)
-  reuse: 4                  # four consecutive samples share a background (0.82x the time per clip; README, "Backgrounds: one per clip")
-  disjoint_splits: true     # train, val and test draw from their own thirds of the n_clips: no test background is trained on
+  reuse: 1                  # a background draw per sample; 4 makes clips 0.74-0.82x the time but found fewer after-entry falls on real frames (README, "Backgrounds: one per clip")
+  disjoint_splits: false    # true: train, val and test draw from their own thirds of n_clips (about 2 % of the quick run's test clips share a background with a training clip)
   mix: []
 warp:
   polygon: [[0.0, 106.0], [55.2, 106.0], [127.5, 287.0], [0.0, 287.0]]
@@ -123,7 +123,7 @@ dataset:
   after_entry_windows: 4    # other frame windows of an invisible after-entry fall before a new fall (0.72x its time; 1: off)
   keep_fall_phase: true     # a redrawn fall keeps its phase: 37 % of the fall clips after entry, as drawn (false: 18.5 %); 1.22x per fall clip (README, "Which phases the falls show")
   generation_batch: 16      # samples a worker makes together, their bodies skinned in one call per round (the same samples for any value)
-  background_cache: 0       # backgrounds hardly repeat (background.n_clips); background.reuse keeps the few in flight by itself
+  background_cache: 0       # backgrounds hardly repeat (background.n_clips): nothing worth keeping
   epoch_size: 138000
 train:
   model: alexnet

@@ -64,7 +64,7 @@ dataset:
   max_resample: 200        # the contrast rule below redraws faint falls too: about 10 tries per after-entry fall
   min_visible_contrast: 16 # a fall must stand out of the water texture (README, "What a fall label means")
   after_entry_windows: 4   # other frame windows of an invisible after-entry fall first: samples of the same distribution, 0.72x the time per after-entry fall
-  background_cache: 0      # backgrounds hardly repeat (background.n_clips); background.reuse keeps the few in flight by itself
+  background_cache: 0      # backgrounds hardly repeat (background.n_clips): nothing worth keeping
   keep_fall_phase: true    # redrawn falls keep their phase: 37 % of the fall clips after entry, as drawn (false: 18.5 %; 12 % with 1 window); 1.22x per fall clip (README, "Which phases the falls show")
 # The embedded default made to stand in for real footage (issues 13/14): the
 # same stand-in as configs/default.yaml (its comments say what each key does).
@@ -76,8 +76,6 @@ background:
   n_clips: 1000000         # each clip's background drawn from a million, not 256 (README, "Backgrounds: one per clip")
   frame_interval_s: 0.04
   look: measured
-  reuse: 4                 # four consecutive samples share a background (the batch of 32 holds 8)
-  disjoint_splits: true    # no test or validation background is trained on
 people:
   preset: insulated
   contrast_range: [0.5, 2.0]

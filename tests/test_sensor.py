@@ -166,11 +166,8 @@ def test_shake_moves_background_and_person_together(pair) -> None:
 
 
 def test_no_two_empty_clips_alike() -> None:
-    # three backgrounds split three ways (configs/default.yaml: background.disjoint_splits): the training
-    # split has one, shared by every clip (four at a time by background.reuse)
-    cfg = load_config("default", ["background.n_clips=3", "sensor.enabled=true", "motion.fall_ratio=0",
+    cfg = load_config("default", ["background.n_clips=2", "sensor.enabled=true", "motion.fall_ratio=0",
                                   "motion.empty_ratio=1"])
-    ds = ThermalSynthDataset(cfg, split="train", num_samples=12, return_meta=True)
-    samples = [ds.sample(i) for i in range(12)]
-    assert {m["background_id"] for _, _, m in samples} == {"procedural/0/0"}
-    assert len({c.numpy().tobytes() for c, _, _ in samples}) == 12  # one background, twelve different clips
+    ds = ThermalSynthDataset(cfg, split="train", num_samples=12)
+    clips = [ds.sample(i)[0].numpy().tobytes() for i in range(12)]
+    assert len(set(clips)) == 12  # two backgrounds, twelve different clips

@@ -36,7 +36,10 @@ no-fall motion is 0. The README's "The Dataset" section has the whole rule.
 
 Skipped work (each equal to the full path): no rendering, shading or JPEG when
 no person projects into the water polygon's box; rendering and
-post-processing on the person's ROI only; background clips cached per worker.
+post-processing on the person's ROI only; background clips cached per worker
+(with ``background.reuse`` > 1 consecutive samples share one keyed background
+draw, so a worker makes each background once when its blocks are a multiple
+of it; the samples are the same in any worker).
 """
 from __future__ import annotations
 

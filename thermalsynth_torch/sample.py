@@ -865,6 +865,10 @@ def render_sample_steps(cfg: Config, st: WorkerState, rng: np.random.Generator, 
     of its first draw (mid-air, splash, after entry), so that the phases
     reach the clips in the shares drawn; from half of ``dataset.max_resample``
     tries on they draw it anew (a phase that cannot show here).
+    The background is the sample's own draw, or with ``background.reuse`` /
+    ``background.disjoint_splits`` (procedural source) :func:`background_index`
+    of ``(split_id, seed // reuse)``; the sample's own draw is made either way,
+    so that every later draw is the same in both modes.
     """
     timer = _Timer()
     mc = cfg.motion
