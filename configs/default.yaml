@@ -41,7 +41,7 @@ background:
   seed: 0
   look: measured            # procedural water covering the measured real range (docs/backgrounds.md)
   reuse: 1                  # a background draw per sample; 4 makes clips 0.74-0.82x the time but found fewer after-entry falls on real frames (README, "Backgrounds: one per clip")
-  disjoint_splits: false    # true: train, val and test draw from their own thirds of n_clips (about 2 % of the quick run's test clips share a background with a training clip)
+  disjoint_splits: false    # true: train, val and test draw from their own thirds of n_clips (now 46 of the quick run's 2,000 test clips share a background with a training clip); scores the same, changes every sample
   mix: []
 warp:
   polygon: [[0.0, 106.0], [55.2, 106.0], [127.5, 287.0], [0.0, 287.0]]
