@@ -40,8 +40,8 @@ background:
   frame_interval_s: 0.04    # consecutive 25 FPS frames, as the real test sets (the paper's medians: 1 s)
   seed: 0
   look: measured            # procedural water covering the measured real range (docs/backgrounds.md)
-  reuse: 1                  # a background draw per sample; 4 makes clips 0.74-0.84x the time, real-frame scores within the seeds' spread; not trained into the shipped model yet (README, "Backgrounds", "Sharing a background")
-  disjoint_splits: false    # true: train, val and test draw from their own thirds of n_clips (now 46 of the quick run's 2,000 test clips share a background with a training clip); scores the same, changes every sample
+  reuse: 1                  # a background draw per sample; 4 makes clips 0.74-0.84x the time, real-frame scores within the seeds' spread (README, "Backgrounds", "Sharing a background")
+  disjoint_splits: true     # train, val and test draw from their own thirds of n_clips: no test background is ever trained on (with a shared draw 46 of the quick run's 2,000 test clips had a training clip's background)
   mix: []
 warp:
   polygon: [[0.0, 106.0], [55.2, 106.0], [127.5, 287.0], [0.0, 287.0]]

@@ -1,5 +1,6 @@
-# Quick CPU run: 34 minutes on an idle 2-core CPU before each clip had a background
-# of its own (42 with the test suite beside it since; 46-63 on loaded ones), clip
+# Quick CPU run: 19.5 minutes on an idle 2-core AMD EPYC with AVX-512 (2026-12-23;
+# 15.7 for the recipe before it, 10,000 fresh clips an epoch with 4 replays; that
+# recipe took 34-42 minutes on the AVX2 machines of earlier sessions), clip
 # generation and scoring included: at the end the last epoch's model
 # (train.test_checkpoint: last) is scored on 2,000 clips of the synthetic test
 # split.
@@ -13,11 +14,15 @@
 # is also scored on the synthetic test split composited onto the real LTD
 # frames of ../shared/data/ltd (eval.real_backgrounds; skipped with a warning
 # where that folder does not exist). What differs from the paper's protocol:
-# * the clip generator limits training, so each epoch's 10,000 fresh clips are
-#   trained on as they arrive and kept in memory (640 MB of uint8 clips), and
-#   after each fresh batch the step trains on 4 batches replayed from that
-#   store (train.passes: auto, train.replays_per_fresh: 4): while they train,
-#   the workers make the next fresh batch. The count is fixed, not "as many
+# * the clip generator limits training, so each epoch's 15,000 fresh clips are
+#   trained on as they arrive and kept in memory (960 MB of uint8 clips), and
+#   after each fresh batch the step trains on 2 batches replayed from that
+#   store (train.passes: auto, train.replays_per_fresh: 2): while they train,
+#   the workers make the next fresh batch. Distinct clips are what the model
+#   lacks: 1.5x the fresh clips with 2 replays instead of 4 (0.9x the steps)
+#   scored 89.85 against 87.90 % on the same synthetic test clips, 92.2 / 92.2
+#   against 91.7 / 91.6 % on the real composites (README, "Results on real
+#   frames"), for 1.24x the run time. The count is fixed, not "as many
 #   as fit while the generator works", so the run takes the same steps on
 #   any machine: timed replays gave models whose false alarms on empty real
 #   water ranged from 1 % to 29 % (README, "Results on real frames");
@@ -49,7 +54,7 @@ train:
   batch_size: 32
   epochs: 2
   passes: auto
-  replays_per_fresh: 4     # 4.0 and 4.9 replayed steps per fresh one when timed on the 2-core development CPU
+  replays_per_fresh: 2     # 4 before (10,000 fresh clips an epoch); timed replays gave 4.0-4.9 on the 2-core development CPU
   val_size: 512
   test_size: 2000
   test_checkpoint: last   # the end of the onecycle schedule: 512 validation clips (+-1.1 points) could not tell the
@@ -60,7 +65,7 @@ train:
   out_dir: runs/quick
   log_every: 10
 dataset:
-  epoch_size: 10000
+  epoch_size: 15000        # fresh clips per epoch: 2 x 469 fresh steps of 32, each followed by 2 replayed ones
   max_resample: 200        # the contrast rule below redraws faint falls too: about 10 tries per after-entry fall
   min_visible_contrast: 16 # a fall must stand out of the water texture (README, "What a fall label means")
   after_entry_windows: 4   # other frame windows of an invisible after-entry fall first: samples of the same distribution, 0.72x the time per after-entry fall
@@ -74,6 +79,7 @@ shader:
   display: agc
 background:
   n_clips: 1000000         # each clip's background drawn from a million, not 256 (README, "Backgrounds: one per clip")
+  disjoint_splits: true    # train, validation and test from their own thirds: test backgrounds never trained on
   frame_interval_s: 0.04
   look: measured
 people:

@@ -14,6 +14,7 @@ DEFAULT_YAML_CHANGES = {
     ("background", "frame_interval_s"): 0.04,
     ("background", "look"): "measured",
     ("background", "n_clips"): 1000000,
+    ("background", "disjoint_splits"): True,
     ("people", "preset"): "insulated",
     ("people", "contrast_range"): (0.5, 2.0),
     ("people", "mannequin_ratio"): 0.15,

@@ -19,8 +19,10 @@ LTD = REPO.parent / "shared" / "data" / "ltd"
 QUICK = load_config(REPO / "configs" / "quick.yaml")
 CHECKPOINT = REPO / QUICK.train.out_dir / f"{QUICK.train.test_checkpoint}.pt"
 N_CLIPS = 96
-# Measured here, on these 96 clips: still 3.1 %, shaken 0 % (a background per clip, the shipped recipe; on 1,000
-# test clips, 97 empty: 2.1 % and 1.0 %; the recipe before it, 256 shared backgrounds: 2.1 % and 1.0 % here, and one
+# Measured on the 96 clips each config draws: still 3.1 %, shaken 2.1 % (the shipped recipe: 15,000 fresh clips an
+# epoch, 2 replays, the splits' backgrounds apart; on 1,000 test clips, 97 empty: 3.1 % and 3.1 %; the recipe before
+# it with the splits apart: 4.2 % and 1.0 % here, 3.1 % and 3.1 % of 97; a background per clip, splits shared: 3.1 %
+# and 0 % here, 2.1 % and 1.0 % of 97; the recipe before it, 256 shared backgrounds: 2.1 % and 1.0 % here, and one
 # training seed in four of it called 23 of 97 falls: README, "What the recipe can still buy"). With timed replays
 # (passes: auto alone) the steps followed the machine's speed and the false alarms varied from run to run: on 97
 # empty clips 1.0-2.1 % still and 1.0-8.2 % shaken over five runs, and 28 of these 96 still clips (29 %) in a CI
