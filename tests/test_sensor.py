@@ -166,8 +166,10 @@ def test_shake_moves_background_and_person_together(pair) -> None:
 
 
 def test_no_two_empty_clips_alike() -> None:
-    cfg = load_config("default", ["background.n_clips=2", "sensor.enabled=true", "motion.fall_ratio=0",
+    # default.yaml keeps the splits' backgrounds apart: of 3 the training split has one
+    cfg = load_config("default", ["background.n_clips=3", "sensor.enabled=true", "motion.fall_ratio=0",
                                   "motion.empty_ratio=1"])
-    ds = ThermalSynthDataset(cfg, split="train", num_samples=12)
-    clips = [ds.sample(i)[0].numpy().tobytes() for i in range(12)]
-    assert len(set(clips)) == 12  # two backgrounds, twelve different clips
+    ds = ThermalSynthDataset(cfg, split="train", num_samples=12, return_meta=True)
+    samples = [ds.sample(i) for i in range(12)]
+    assert len({meta["background_id"] for _, _, meta in samples}) == 1
+    assert len({clip.numpy().tobytes() for clip, _, _ in samples}) == 12  # one background, twelve different clips

@@ -112,9 +112,11 @@ def test_rule_off_streams_the_samples_from_before_it():
     # The four hold mannequins, bystanders and falls redrawn up to 10 times (and the per-sample hashes of the
     # first 8 falls, here and at ed11230, were equal on one machine).
     # dataset.keep_fall_phase (on in default.yaml since) off: the redraws draw their phase as they did then; and
-    # the 256 shared backgrounds of then (default.yaml now draws a new one per clip).
+    # the 256 shared backgrounds of then (default.yaml now draws a new one per clip), drawn by every split alike
+    # (default.yaml now keeps the splits' backgrounds apart).
     cfg = load_config(REPO / "configs" / "default.yaml", ["motion.fall_ratio=1.0", "dataset.min_visible_contrast=0",
                                                            "dataset.max_resample=100", "dataset.keep_fall_phase=false",
-                                                           "background.n_clips=256", "dataset.background_cache=256"])
+                                                           "background.n_clips=256", "dataset.background_cache=256",
+                                                           "background.disjoint_splits=false"])
     clips, labels = sample_clips(ThermalSynthDataset(cfg, split="test", num_samples=4), 4)
     assert reference_mismatches(clips, labels, REPO / "tests" / "data" / "default_falls_before_contrast_rule.npz") == []
