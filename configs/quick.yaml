@@ -18,11 +18,13 @@
 #   trained on as they arrive and kept in memory (960 MB of uint8 clips), and
 #   after each fresh batch the step trains on 2 batches replayed from that
 #   store (train.passes: auto, train.replays_per_fresh: 2): while they train,
-#   the workers make the next fresh batch. Distinct clips are what the model
-#   lacks: 1.5x the fresh clips with 2 replays instead of 4 (0.9x the steps)
-#   scored 89.85 against 87.90 % on the same synthetic test clips, 92.2 / 92.2
-#   against 91.7 / 91.6 % on the real composites (README, "Results on real
-#   frames"), for 1.24x the run time. The count is fixed, not "as many
+#   the workers make the next fresh batch. 1.5x the fresh clips with 2
+#   replays instead of 4 (0.9x the steps, 1.24x the run time) scored, over
+#   two seeds, 89.85 / 88.5 against 87.9 / 88.6 % on the synthetic test split,
+#   92.2 / 91.1 against 91.7 / 91.6 % (still) and 92.2 / 90.7 against 91.6 /
+#   90.1 % (shaken) on the real composites, with real specificity 97.5-98.6
+#   against 96.1-97.9 % (README, "Results on real frames"): about a point,
+#   mostly within the seeds' spread. The count is fixed, not "as many
 #   as fit while the generator works", so the run takes the same steps on
 #   any machine: timed replays gave models whose false alarms on empty real
 #   water ranged from 1 % to 29 % (README, "Results on real frames");
