@@ -40,6 +40,7 @@ import torch  # noqa: E402
 
 from thermalsynth_torch.checkpoint import config_with_overrides, load_detector, read_checkpoint  # noqa: E402
 from thermalsynth_torch.dataset import ThermalSynthDataset  # noqa: E402
+from thermalsynth_torch.distractors import KINDS as DISTRACTOR_KINDS  # noqa: E402
 
 SUBSETS = {
     "all_falls": ["motion.fall_ratio=1.0"],
@@ -48,12 +49,12 @@ SUBSETS = {
     "mannequin_after_entry": ["people.mannequin_ratio=1.0", "motion.fall_ratio=1.0", "motion.after_entry_weight=1.0"],
     "mannequin_before_entry": ["people.mannequin_ratio=1.0", "motion.fall_ratio=1.0", "motion.after_entry_weight=0.0"],
 }
-_NO_HARD_NEGATIVES = [f"distractors.{k}_probability=0.0" for k in ("gull", "floating", "boat", "glint")] + [
+_NO_HARD_NEGATIVES = [f"distractors.{k}_probability=0.0" for k in DISTRACTOR_KINDS] + [
     "people.bystander_ratio=0.0", "people.reflections=false"]
 NEGATIVE_SUBSETS = {
     "neg_none": ["motion.fall_ratio=0.0", *_NO_HARD_NEGATIVES],
     **{f"neg_{k}": ["motion.fall_ratio=0.0", *_NO_HARD_NEGATIVES, f"distractors.{k}_probability=1.0"]
-       for k in ("floating", "gull", "glint", "boat")},
+       for k in DISTRACTOR_KINDS},
     "neg_bystanders": ["motion.fall_ratio=0.0", *_NO_HARD_NEGATIVES, "people.bystander_ratio=1.0",
                        "people.reflections=true"],
 }
@@ -90,13 +91,13 @@ def _binned(found: np.ndarray, value: np.ndarray, bins) -> dict:
     return out
 
 
-def _by_value(found: np.ndarray, values: list[str]) -> dict:
+def _by_value(found: np.ndarray, values) -> dict:
     vs = np.asarray(values)
-    return {v: {"n": int((vs == v).sum()), "sensitivity": float(found[vs == v].mean())} for v in sorted(set(values))}
+    return {str(v): {"n": int((vs == v).sum()), "sensitivity": float(found[vs == v].mean())} for v in np.unique(vs)}
 
 
-def sensitivity_table(found: np.ndarray, visible: np.ndarray, kinds: list[str],
-                      contrast: np.ndarray | None = None, phases: list[str] | None = None) -> dict:
+def sensitivity_table(found: np.ndarray, visible: np.ndarray, kinds,
+                      contrast: np.ndarray | None = None, phases=None) -> dict:
     """Share of falls found, overall, per visible-pixel bin, per contrast bin (levels), per kind and per phase."""
     out = {"n": int(len(found)), "sensitivity": float(found.mean()) if len(found) else float("nan"),
            "by_visible_px": _binned(found, visible, VISIBLE_BINS), "by_kind": _by_value(found, kinds)}
@@ -123,7 +124,7 @@ def main() -> int:
     result = {"meta": {"checkpoints": args.checkpoints, "n": args.n, "split": "test", "threshold": 0.5,
                        "clips_from": args.checkpoints[0]}, "subsets": {}}
     for name in args.subsets:
-        overrides = SUBSETS.get(name) or NEGATIVE_SUBSETS[name]
+        overrides = {**SUBSETS, **NEGATIVE_SUBSETS}[name]
         cfg = config_with_overrides(base, overrides)
         loader = torch.utils.data.DataLoader(_Subset(cfg, args.n), batch_size=32, num_workers=args.workers)
         probs: list[list[np.ndarray]] = [[] for _ in models]
@@ -139,6 +140,7 @@ def main() -> int:
                 kinds += list(kind)
                 phases += list(phase)
         lab, vis, con = np.asarray(labels), np.asarray(visible), np.asarray(contrast)
+        fall = lab == 1
         seconds = time.perf_counter() - t0
         if name in NEGATIVE_SUBSETS:
             alarms = {path: float((np.concatenate(p)[lab == 0] >= 0.5).mean()) for path, p in
@@ -150,12 +152,12 @@ def main() -> int:
             continue
         rows = {}
         for path, p in zip(args.checkpoints, probs, strict=True):
-            found = np.concatenate(p)[lab == 1] >= 0.5
-            rows[path] = sensitivity_table(found, vis[lab == 1], [k for k, lb in zip(kinds, lab, strict=True) if lb],
-                                           con[lab == 1], [ph for ph, lb in zip(phases, lab, strict=True) if lb])
-        result["subsets"][name] = {"overrides": overrides, "n_fall": int((lab == 1).sum()),
+            found = np.concatenate(p)[fall] >= 0.5
+            rows[path] = sensitivity_table(found, vis[fall], np.asarray(kinds)[fall], con[fall],
+                                           np.asarray(phases)[fall])
+        result["subsets"][name] = {"overrides": overrides, "n_fall": int(fall.sum()),
                                    "seconds": seconds, "checkpoints": rows}
-        print(f"\n{name} ({int((lab == 1).sum())} falls of {len(lab)} clips, {seconds:.0f} s)")
+        print(f"\n{name} ({int(fall.sum())} falls of {len(lab)} clips, {seconds:.0f} s)")
         for key, bins, unit in (("by_visible_px", VISIBLE_BINS, " px"), ("by_visible_contrast", CONTRAST_BINS, " lv")):
             print(" | ".join(["checkpoint", "all"] + [_bin_name(lo, hi) + unit for lo, hi in bins]))
             for path, r in rows.items():
