@@ -115,6 +115,7 @@ motion:
   dive_entry_pitch_range_deg: [100.0, 170.0]
   float_depth_range: [0.25, 0.35]
   after_entry_weight: 0.4   # falls seen seconds after entry, as real annotations label them
+  fall_window: phase        # full: whole falls as long clips, for benchmarks/fall_alarms.py
   after_entry_s: [1.4, 5.7]
 dataset:
   min_visible_px: 12

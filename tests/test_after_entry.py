@@ -119,6 +119,27 @@ def test_dataset_after_entry_clips_are_visible_falls():
         assert first + (cfg.clip.n_frames - 1) * dt <= hi + 1e-9
 
 
+def test_full_fall_window_shows_the_whole_fall_in_a_long_clip():
+    # motion.fall_window: full (footage for benchmarks/fall_alarms.py): the clip starts 0-0.5 s before the
+    # onset and runs on through the flight and the entry to the body afloat, whatever phase weights say.
+    n = 60
+    cfg = load_config(None, [f"clip.n_frames={n}", "motion.fall_window=full", "motion.after_entry_weight=0.4",
+                             "motion.fall_ratio=1.0", "background.n_clips=2"])
+    ds = ThermalSynthDataset(cfg, split="test", return_meta=True)
+    dt = cfg.motion.frame_interval_s
+    for i in range(2):
+        clip, label, meta = ds.sample(i)
+        ev = meta["events"]
+        assert clip.shape[0] == n and int(label) == 1 and meta["phase"] == "full"
+        assert 0.0 <= ev["t_onset"] <= 0.5 + 1e-9
+        assert ev["t_onset"] < ev["t_leave_quay"] <= ev["t_com_entry"] < (n - 1) * dt
+        # the person is in view, on the quay, in the first frame
+        px = meta["mask"].reshape(n, -1).sum(axis=1)
+        assert px[0] > 0
+    # the default window is the phase one: three frames around one moment
+    assert load_config(None).motion.fall_window == "phase"
+
+
 def test_rewindow_keeps_the_fall_and_moves_the_frames_within_the_after_entry_window():
     p = dataclasses.replace(AFTER, after_entry_s=(1.0, 4.0))
     rng = np.random.default_rng(11)

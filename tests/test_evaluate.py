@@ -541,3 +541,43 @@ def test_script_exit_code_and_one_line(tmp_path):
                         "--data", str(tmp_path)], capture_output=True, text=True, cwd=REPO, timeout=120)
     assert r.returncode == 2
     assert r.stderr.strip().splitlines() == [f"evaluate.py: error: {tmp_path / 'x.pt'}: checkpoint file does not exist"]
+
+
+def test_cli_alarms_on_sequences(synth, sequences, checkpoint, tmp_path, capsys):
+    # Threshold 0: every stack is a fall, so the events follow from the layout alone. Stride 3 puts
+    # stacks on the samples: a fall sample j of a sequence is the interval 3j..3j+2, alarmed by its
+    # own stack with delay 2 frames; all alarms of a sequence are one event (1 s gap), a false alarm
+    # only in a sequence without falls (c, and a or b if they hold none).
+    path, _ = checkpoint
+    rc, out, err = _run(["--checkpoint", path, "--data", sequences, "--name", "dummy", "--out", tmp_path,
+                         "--threshold", 0.0, "--fps", 25, "--alarm", "1/1", "eval.stride=3"], capsys)
+    assert rc == 0, err
+    a = json.loads((tmp_path / "dummy_alarms.json").read_text())
+    rules = [(r["rule"]["k"], r["rule"]["n"]) for r in a["rules"]]
+    assert rules == [(1, 1), (2, 3), (3, 5)]
+    r = a["rules"][0]
+    n_falls = int(synth["labels"].sum())
+    assert r["n_falls"] == n_falls and r["n_detected"] == n_falls
+    assert all(f["delay_s"] == pytest.approx(2 / 25.0) for f in r["falls"])
+    no_fall_seqs = 1 + sum(int(not synth["labels"][idx].any()) for idx in (slice(0, 4), slice(4, 8)))
+    assert r["n_false_alarms"] == no_fall_seqs
+    outside = (12 + 12 + 3) - 3 * n_falls
+    assert r["no_fall_footage_h"] == pytest.approx(outside / 25.0 / 3600.0)
+    assert f"{n_falls} of {n_falls} falls raised an alarm" in out
+    assert "## Alarms" in (tmp_path / "results.md").read_text()
+    # Threshold 1: nothing fires, nothing is alarmed.
+    rc, _, err = _run(["--checkpoint", path, "--data", sequences, "--out", tmp_path / "none", "--threshold", 1.0,
+                       "--alarm", "2/3", "eval.stride=3"], capsys)
+    assert rc == 0, err
+    r = json.loads((tmp_path / "none" / f"{sequences.name}_alarms.json").read_text())["rules"][0]
+    assert r["rule"]["k"] == 2 and r["rule"]["fps"] == pytest.approx(1.0 / synth["cfg"].motion.frame_interval_s)
+    assert r["n_detected"] == 0 and r["n_false_alarms"] == 0 and r["false_alarms_per_hour"] == 0.0
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--alarm", "3/2"], "--alarm"), (["--alarm", "x"], "K/N"), (["--fps", "0"], "fps"),
+    (["--alarm-gap", "-1"], "gap_s"),
+])
+def test_cli_bad_alarm_rule(argv, match, sequences, checkpoint, tmp_path, capsys):
+    rc, _, err = _run(["--checkpoint", checkpoint[0], "--data", sequences, "--out", tmp_path, *argv], capsys)
+    assert rc == 2 and match in err and len(err.strip().splitlines()) == 1

@@ -296,6 +296,11 @@ class MotionConfig:
                                    doc="share of fall clips in the after-entry phase (the body afloat, "
                                        "after_entry_s after the centre of mass entered the water); the other fall "
                                        "clips keep mid_air : splash = 0.5 : 0.3. 0: none (the paper's)")
+    fall_window: str = _f("phase", choices=("phase", "full"),
+                          doc="which frames of a fall a clip shows: phase, the frames around one moment of the "
+                              "phase drawn (mid-air, splash, after entry); full, the whole fall from 0-0.5 s "
+                              "before its onset on, as far as clip.n_frames reach (long clips: footage of a fall "
+                              "for benchmarks/fall_alarms.py)")
     after_entry_s: tuple = _f((1.4, 5.7), range=True, ge=0.1, le=60.0,
                               doc="[min, max] of the after-entry duration drawn per clip, seconds after the centre "
                                   "of mass entered the water: the frames lie in [0.1 s, duration]. Default: the 22 "
@@ -342,7 +347,9 @@ class DatasetConfig:
 class ClipConfig:
     """The samples: how many consecutive frames are stacked as channels."""
 
-    n_frames: int = _f(3, ge=1, le=64, doc="frames per sample (channels)")
+    n_frames: int = _f(3, ge=1, le=256, doc="frames per sample (the model's input channels: 3); longer clips, up to "
+                                           "256 (10 s at 25 FPS), are footage for alarm benchmarks "
+                                           "(motion.fall_window: full)")
 
 
 @dataclasses.dataclass(frozen=True)

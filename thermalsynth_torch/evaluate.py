@@ -15,6 +15,12 @@ For each dataset it scores every clip with the fall probability
   threshold was chosen, skipped and ignored input, the paper's numbers;
 - ``<dataset>_confusion.png``: the 2x2 confusion matrix like the paper's Fig. 6;
 - ``<dataset>_predictions.csv``: one row per clip (id, label, score, pred);
+- ``<dataset>_alarms.json`` (``sequences`` folders): the stacks read as a
+  watch reads alarms (:mod:`~thermalsynth_torch.alarms`): per annotated fall
+  whether it raised an alarm and how late, the false-alarm events and their
+  rate per hour of footage outside the falls, under the rule ``--alarm K/N``
+  (K of the last N stacks; events ``--alarm-gap`` seconds apart; ``--fps``)
+  and under 1/1, 2/3 and 3/5;
 - ``results.md`` / ``results.json``: Tables 2 and 3 in the paper's layout, our
   numbers beside the paper's, plus a per-dataset detail table;
 - ``real_backgrounds.json`` / ``real_backgrounds.md`` with ``--real-backgrounds DIR``:
@@ -49,6 +55,7 @@ import cv2
 import numpy as np
 import torch
 
+from .alarms import AlarmRule, SequenceDecisions, parse_alarm_rule, score_alarms
 from .checkpoint import LoadedCheckpoint, load_detector
 from .config import Config, ConfigError
 from .distributed import SetupError
@@ -170,6 +177,7 @@ class DatasetResult:
     scores: Scores
     metrics: dict
     info: dict
+    alarms: list[dict] | None = None  # sequences: sequence_alarms under each rule, the chosen one first
 
 
 def paper_column(name: str) -> str | None:
@@ -209,7 +217,9 @@ def evaluate_folder(ck: LoadedCheckpoint, spec: DatasetSpec, skip_bad: bool, cha
     }
     if folder.format == "sequences":
         info.update(stride=cfg.eval.stride, min_overlap=min_overlap, stacks_skipped=folder.stacks_skipped,
-                    n_sequences=len(folder.sequences))
+                    n_sequences=len(folder.sequences), stack_frames=ck.in_channels,
+                    sequence_frames={n: folder.frame_counts[n] for n in folder.sequences if n in folder.frame_counts},
+                    intervals={n: [[a, b] for a, b, _ in q.intervals] for n, q in folder.sequences.items()})
     else:
         info.update(channel_order=channel_order)
     return sc, info
@@ -229,6 +239,40 @@ def evaluate_spec(ck: LoadedCheckpoint, spec: DatasetSpec, skip_bad: bool, chann
         return sc, {"source": f"ThermalSynthDataset(split={spec.split!r}, num_samples={spec.n_synthetic})",
                     "format": "synthetic", "n_skipped": 0, "skipped": []}
     return evaluate_folder(ck, spec, skip_bad, channel_order, min_overlap)
+
+
+def sequence_alarms(sc: Scores, info: Mapping[str, Any], threshold: float, rules: Sequence[AlarmRule]) -> list[dict]:
+    """Alarm events (:mod:`~thermalsynth_torch.alarms`) of a scored ``sequences``
+    folder under each rule: stacks are predicted falls where the score is
+    ``>= threshold``; ``info`` is :func:`evaluate_folder`'s (frames and intervals
+    of every sequence, the stack length and overlap rule)."""
+    starts: dict[str, list[int]] = {n: [] for n in info["sequence_frames"]}
+    preds: dict[str, list[bool]] = {n: [] for n in info["sequence_frames"]}
+    for ident, score in zip(sc.idents, sc.scores, strict=True):
+        name, _, span = ident.rpartition(":")
+        starts[name].append(int(span.split("-")[0]))
+        preds[name].append(bool(score >= threshold))
+    seqs = [SequenceDecisions(n, np.array(starts[n], np.int64), np.array(preds[n], bool),
+                              [tuple(iv) for iv in info["intervals"].get(n, [])], n_frames,
+                              info["stack_frames"], info["min_overlap"])
+            for n, n_frames in info["sequence_frames"].items()]
+    return [score_alarms(seqs, rule) for rule in rules]
+
+
+ALARM_RULES = ((1, 1), (2, 3), (3, 5))
+"""k-of-n rules every sequences report lists beside the chosen one (``--alarm``)."""
+
+
+def _alarm_rules(args: argparse.Namespace, cfg: Config) -> list[AlarmRule]:
+    """The chosen rule (``--alarm``, ``--alarm-gap``, ``--fps``) first, then :data:`ALARM_RULES`."""
+    fps = args.fps if args.fps is not None else 1.0 / cfg.motion.frame_interval_s
+    try:
+        k, n = parse_alarm_rule(args.alarm)
+        chosen = AlarmRule(k, n, args.alarm_gap, fps)
+        rules = [chosen] + [AlarmRule(a, b, args.alarm_gap, fps) for a, b in ALARM_RULES if (a, b) != (k, n)]
+    except ValueError as e:
+        raise EvalError(f"--alarm/--alarm-gap/--fps: {e}") from None
+    return rules
 
 
 # --------------------------------------------------------------------------- threshold
@@ -387,7 +431,46 @@ def results_tables(model_name: str, results: Sequence[DatasetResult]) -> str:
                    f"{_cell(m, 'sensitivity')} | {_cell(m, 'specificity')} | {r.info.get('n_skipped', 0)} |")
     out += ["", "Rates in %; n/a: undefined (no sample of that class). Confusion matrices: rows true "
             f"({', '.join(CM_ROWS)}), columns predicted; fall predicted where softmax fall probability >= threshold."]
+    out += alarm_table(results)
     return "\n".join(out) + "\n"
+
+
+def _seconds(v: float | None) -> str:
+    return "—" if v is None else f"{v:.2f} s"
+
+
+def alarm_text(a: Mapping[str, Any]) -> str:
+    """One line: the alarm events of a sequences dataset under one rule."""
+    r = a["rule"]
+    fa_h = a["false_alarms_per_hour"]
+    delay = a["delay_s"]
+    return (f"alarms ({r['k']} of {r['n']} stacks, events {r['gap_s']:g} s apart, {r['fps']:g} FPS): "
+            f"{a['n_detected']} of {a['n_falls']} falls raised an alarm"
+            + (f", median delay {delay['median']:.2f} s (max {delay['max']:.2f} s)" if delay else "")
+            + f"; {a['n_false_alarms']} false alarms in {a['no_fall_footage_h'] * 60:.1f} min outside the falls"
+            + (f" ({fa_h:.1f} per hour)" if fa_h is not None else ""))
+
+
+def alarm_table(results: Sequence[DatasetResult]) -> list[str]:
+    """Markdown rows of the alarm events of every sequences dataset, one per rule."""
+    rows = [r for r in results if r.alarms]
+    if not rows:
+        return []
+    out = ["", "## Alarms (sequences: events, not stacks; thermalsynth_torch.alarms)", "",
+           "| dataset | rule (k of n) | falls | alarmed | event sens. | median delay | max delay | false alarms "
+           "| footage outside falls | false alarms per hour |",
+           "| --- | --- |" + " ---: |" * 8]
+    for r in rows:
+        for a in r.alarms:
+            d, fa_h = a["delay_s"], a["false_alarms_per_hour"]
+            out.append(f"| {r.key} | {a['rule']['k']} of {a['rule']['n']} | {a['n_falls']} | {a['n_detected']} | "
+                       f"{_cell(a, 'event_sensitivity')} | {_seconds(d and d['median'])} | "
+                       f"{_seconds(d and d['max'])} | {a['n_false_alarms']} | "
+                       f"{a['no_fall_footage_h'] * 60:.2f} min | {'n/a' if fa_h is None else f'{fa_h:.1f}'} |")
+    out += ["", "An alarm: k of the last n stacks predicted falls; alarms at most the gap apart are one event; a fall "
+            "is alarmed when one of its stacks alarms (delay: that stack's last frame after the fall's first), an "
+            "event with no fall stack is a false alarm."]
+    return out
 
 
 def _write_predictions(path: Path, sc: Scores, threshold: float) -> None:
@@ -425,6 +508,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="classes images: rgb = R,G,B hold frames t,t+1,t+2; bgr reverses")
     p.add_argument("--min-overlap", type=int, default=1, metavar="K",
                    help="sequences: a stack is a fall when >= K of its frames lie in a fall interval (default 1)")
+    p.add_argument("--alarm", default="1/1", metavar="K/N",
+                   help="sequences: an alarm where K of the last N stacks are falls (default 1/1); the report "
+                        "also lists 1/1, 2/3 and 3/5 (thermalsynth_torch.alarms)")
+    p.add_argument("--alarm-gap", type=float, default=1.0, metavar="S",
+                   help="sequences: alarms at most S seconds apart are one alarm event (default 1)")
+    p.add_argument("--fps", type=float, default=None, metavar="F",
+                   help="sequences: frame rate of the footage (default: 1 / config motion.frame_interval_s)")
     p.add_argument("--synthetic-test", type=int, default=0, metavar="N",
                    help="also evaluate N samples of the synthetic test split")
     p.add_argument("--real-backgrounds", default=None, metavar="DIR",
@@ -518,6 +608,7 @@ def run(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise EvalError(f"{out}: cannot create the output folder ({e.strerror})") from None
+    rules = _alarm_rules(args, ck.config)  # bad --alarm / --fps fail before any scoring
     threshold, thr_info = choose_threshold(ck, args)
     print(f"{ck.path}: {_network_title(ck.model_name)}, threshold {threshold:.4f} ({thr_info['mode']})")
     results, taken = [], set()
@@ -539,6 +630,12 @@ def run(args: argparse.Namespace) -> int:
         res = DatasetResult(key, spec, col, sc, m, info)
         results.append(res)
         print(confusion_text(key, m))
+        if info.get("format") == "sequences":
+            res.alarms = sequence_alarms(sc, info, threshold, rules)
+            print(alarm_text(res.alarms[0]))
+            _write_json(out / f"{key}_alarms.json", {
+                "dataset": key, "checkpoint": str(ck.path), "threshold": threshold,
+                "threshold_selection": thr_info, "rules": res.alarms})
         title = f"{_network_title(ck.model_name)} ({key})"
         confusion_png(np.asarray(m["confusion_matrix"]), out / f"{key}_confusion.png", title)
         _write_predictions(out / f"{key}_predictions.csv", sc, threshold)
@@ -560,7 +657,8 @@ def run(args: argparse.Namespace) -> int:
     _write_json(out / "results.json", {
         "checkpoint": str(ck.path), "model_name": ck.model_name, "threshold": threshold,
         "threshold_selection": thr_info,
-        "datasets": {r.key: {"paper_column": r.column, "metrics": r.metrics, "n_skipped": r.info.get("n_skipped", 0)}
+        "datasets": {r.key: {"paper_column": r.column, "metrics": r.metrics, "n_skipped": r.info.get("n_skipped", 0),
+                             **({"alarms": r.alarms[0]} if r.alarms else {})}
                      for r in results},
         "paper": PAPER_RESULTS.get(ck.model_name),
     })

@@ -305,6 +305,7 @@ class SequencesFolder(_Folder):
         self.min_overlap = min_overlap
         self.labels_path = self.root / LABELS_FILE
         self.sequences: dict[str, _Sequence] = {}
+        self.frame_counts: dict[str, int] = {}  # frames of each sequence read so far (its stacks were made)
         self._scan()
 
     # ------------------------------------------------------------------ scan
@@ -460,6 +461,7 @@ class SequencesFolder(_Folder):
             if frames is None:
                 continue
             n = len(frames)
+            self.frame_counts[seq.name] = n
             fall = self.fall_frames(seq, n)
             model = [None if f is None else self.geometry.to_model(f) for f in frames]
             for f in frames:

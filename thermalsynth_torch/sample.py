@@ -35,6 +35,7 @@ from .display import Appearance, ThermalConditions, agc_gain_factor, scene_relat
 from .distractors import KINDS as DISTRACTOR_KINDS
 from .distractors import DistractorParams, draw_distractors
 from .motion import (
+    FALL_KINDS,
     MotionClip,
     MotionParams,
     array_to_pose,
@@ -175,7 +176,10 @@ def draw_motion(cfg: Config, rng: np.random.Generator, kind: str, phen: Phenotyp
                 phase: str | None = None) -> MotionClip:
     """The motion of one person ``phen`` (cheap: no skinning yet); ``phase``
     forces a fall's phase (:data:`~thermalsynth_torch.motion.FALL_PHASES`;
-    None: drawn from the phase weights)."""
+    None: drawn from the phase weights); with ``motion.fall_window: full``
+    every fall shows the whole fall (phase ``full``)."""
+    if cfg.motion.fall_window == "full" and kind in FALL_KINDS:
+        phase = "full"
     return sample_motion(kind, rng, motion_params(cfg), cfg.clip.n_frames, phen.height_m, phase=phase)
 
 
