@@ -575,9 +575,16 @@ def test_cli_alarms_on_sequences(synth, sequences, checkpoint, tmp_path, capsys)
 
 
 @pytest.mark.parametrize("argv, match", [
-    (["--alarm", "3/2"], "--alarm"), (["--alarm", "x"], "K/N"), (["--fps", "0"], "fps"),
-    (["--alarm-gap", "-1"], "gap_s"),
+    (["--alarm", "3/2"], "--alarm: "), (["--alarm", "x"], "K/N"), (["--fps", "0"], "--fps: "),
+    (["--fps", "1e9"], "--fps: "), (["--alarm-gap", "-1"], "--alarm-gap: "), (["--alarm-gap", "nan"], "--alarm-gap: "),
 ])
 def test_cli_bad_alarm_rule(argv, match, sequences, checkpoint, tmp_path, capsys):
     rc, _, err = _run(["--checkpoint", checkpoint[0], "--data", sequences, "--out", tmp_path, *argv], capsys)
     assert rc == 2 and match in err and len(err.strip().splitlines()) == 1
+
+
+def test_cli_alarm_options_without_sequences_warn(classes_full, checkpoint, tmp_path, capsys):
+    rc, _, err = _run(["--checkpoint", checkpoint[0], "--data", classes_full, "--out", tmp_path, "--alarm", "2/3"],
+                      capsys)
+    assert rc == 0 and "apply to sequences folders only" in err
+    assert not list(tmp_path.glob("*_alarms.json"))

@@ -259,6 +259,9 @@ def sequence_alarms(sc: Scores, info: Mapping[str, Any], threshold: float, rules
     return [score_alarms(seqs, rule) for rule in rules]
 
 
+MAX_FPS = 10000.0
+"""Highest ``--fps`` taken (thermal cameras run at 9-60 FPS)."""
+
 ALARM_RULES = ((1, 1), (2, 3), (3, 5))
 """k-of-n rules every sequences report lists beside the chosen one (``--alarm``)."""
 
@@ -268,11 +271,18 @@ def _alarm_rules(args: argparse.Namespace, cfg: Config) -> list[AlarmRule]:
     fps = args.fps if args.fps is not None else 1.0 / cfg.motion.frame_interval_s
     try:
         k, n = parse_alarm_rule(args.alarm)
-        chosen = AlarmRule(k, n, args.alarm_gap, fps)
-        rules = [chosen] + [AlarmRule(a, b, args.alarm_gap, fps) for a, b in ALARM_RULES if (a, b) != (k, n)]
     except ValueError as e:
-        raise EvalError(f"--alarm/--alarm-gap/--fps: {e}") from None
-    return rules
+        raise EvalError(f"--alarm: {e}") from None
+    if not (math.isfinite(args.alarm_gap) and args.alarm_gap >= 0.0):
+        raise EvalError(f"--alarm-gap: expected a number of seconds >= 0, got {args.alarm_gap!r}")
+    if not (math.isfinite(fps) and 0.0 < fps <= MAX_FPS):
+        raise EvalError(f"--fps: expected a frame rate in (0, {MAX_FPS:g}] frames per second, got {fps!r}")
+    return [AlarmRule(k, n, args.alarm_gap, fps)] + [AlarmRule(a, b, args.alarm_gap, fps) for a, b in ALARM_RULES
+                                                     if (a, b) != (k, n)]
+
+
+def _alarm_options_given(args: argparse.Namespace) -> bool:
+    return args.alarm != "1/1" or args.alarm_gap != 1.0 or args.fps is not None
 
 
 # --------------------------------------------------------------------------- threshold
@@ -447,7 +457,8 @@ def alarm_text(a: Mapping[str, Any]) -> str:
     return (f"alarms ({r['k']} of {r['n']} stacks, events {r['gap_s']:g} s apart, {r['fps']:g} FPS): "
             f"{a['n_detected']} of {a['n_falls']} falls raised an alarm"
             + (f", median delay {delay['median']:.2f} s (max {delay['max']:.2f} s)" if delay else "")
-            + f"; {a['n_false_alarms']} false alarms in {a['no_fall_footage_h'] * 60:.1f} min outside the falls"
+            + f"; {a['n_false_alarms']} false alarm{'' if a['n_false_alarms'] == 1 else 's'} in "
+            f"{a['no_fall_footage_h'] * 60:.2f} min outside the falls"
             + (f" ({fa_h:.1f} per hour)" if fa_h is not None else ""))
 
 
@@ -475,7 +486,7 @@ def alarm_table(results: Sequence[DatasetResult]) -> list[str]:
 
 def _write_predictions(path: Path, sc: Scores, threshold: float) -> None:
     with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
+        w = csv.writer(fh, lineterminator="\n")
         w.writerow(["id", "label", "score", "pred"])
         for i, y, s in zip(sc.idents, sc.labels, sc.scores, strict=True):
             w.writerow([i, int(y), f"{s:.6f}", int(s >= threshold)])
@@ -623,7 +634,7 @@ def run(args: argparse.Namespace) -> int:
             _warn(f"{msg}; dataset left out")
             continue
         m = binary_metrics(sc.labels, sc.scores, threshold, sc.loss)
-        for cls, count in (("fall", m["n_fall"]), ("no fall", m["n_no_fall"])):
+        for cls, count in (("fall", m["n_fall"]), ("no-fall", m["n_no_fall"])):
             if count == 0:
                 _warn(f"{key}: no {cls} samples; {'sensitivity' if cls == 'fall' else 'specificity'} is undefined")
         col = paper_column(spec.name)
@@ -645,6 +656,8 @@ def run(args: argparse.Namespace) -> int:
             "confusion_matrix_layout": CM_LAYOUT,
             "paper": PAPER_RESULTS.get(ck.model_name, {}).get(col) if col else None, **info,
         })
+    if _alarm_options_given(args) and not any(r.alarms for r in results):
+        _warn("--alarm, --alarm-gap and --fps apply to sequences folders only, and none was evaluated")
     if args.real_backgrounds:
         _real_backgrounds(ck, args, threshold, thr_info, out, real_workers)
     if not specs:
