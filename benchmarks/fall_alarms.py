@@ -43,13 +43,14 @@ from pathlib import Path
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from fall_subsets import TestSplitMeta  # noqa: E402
 
 from thermalsynth_torch.alarms import AlarmRule, SequenceDecisions, score_alarms  # noqa: E402
 from thermalsynth_torch.checkpoint import config_with_overrides, load_detector  # noqa: E402
-from thermalsynth_torch.dataset import ThermalSynthDataset  # noqa: E402
 from thermalsynth_torch.distractors import KINDS as DISTRACTOR_KINDS  # noqa: E402
 from thermalsynth_torch.realeval import condition_config  # noqa: E402
 
@@ -58,25 +59,18 @@ GAP_S = 1.0
 STACK = 3
 
 
-class _Footage(torch.utils.data.Dataset):
-    """Map-style view of the test split's long clips: ``(clip, label, t_leave_quay, t_com_entry, mannequin,
-    what)`` (event times in seconds from the first frame, NaN without a fall; ``what`` the motion kind and
-    the hard negatives in the clip, ``"walk+gull"``)."""
+class _Footage(TestSplitMeta):
+    """The test split's long clips: ``(clip, label, t_leave_quay, t_com_entry, mannequin, what)`` (event times
+    in seconds from the first frame, NaN without a fall; ``what`` the motion kind and the hard negatives in
+    the clip, ``"walk+gull"``)."""
 
-    def __init__(self, cfg, n: int) -> None:
-        self.ds = ThermalSynthDataset(cfg, split="test", num_samples=n, return_meta=True)
-
-    def __len__(self) -> int:
-        return len(self.ds)
-
-    def __getitem__(self, i: int):
-        clip, label, meta = self.ds.sample(i)
+    @staticmethod
+    def fields(meta: dict) -> tuple:
         ev = meta["events"]
         what = [str(meta["kind"])] + [k for k in DISTRACTOR_KINDS if meta["distractors"][k]]
         if meta["n_bystanders"]:
             what.append("bystanders")
-        return (clip, label, float(ev["t_leave_quay"]), float(ev["t_com_entry"]), bool(meta["mannequin"]),
-                "+".join(what))
+        return float(ev["t_leave_quay"]), float(ev["t_com_entry"]), bool(meta["mannequin"]), "+".join(what)
 
 
 def _stack_scores(model, clip: torch.Tensor) -> np.ndarray:

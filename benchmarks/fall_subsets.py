@@ -64,8 +64,9 @@ VISIBLE_BINS = ((12, 16), (16, 25), (25, 50), (50, 100), (100, None))
 CONTRAST_BINS = ((0, 4), (4, 8), (8, 16), (16, 32), (32, None))
 
 
-class _Subset(torch.utils.data.Dataset):
-    """Map-style view of the test split: ``(clip, label, visible_px, visible_contrast, kind)``."""
+class TestSplitMeta(torch.utils.data.Dataset):
+    """Map-style view of the first ``n`` samples of the test split: ``(clip, label, *fields(meta))``
+    (a DataLoader's workers send only the fields, not the whole meta with its full-frame masks)."""
 
     def __init__(self, cfg, n: int) -> None:
         self.ds = ThermalSynthDataset(cfg, split="test", num_samples=n, return_meta=True)
@@ -75,8 +76,12 @@ class _Subset(torch.utils.data.Dataset):
 
     def __getitem__(self, i: int):
         clip, label, meta = self.ds.sample(i)
-        return (clip, label, int(meta["visible_px"]), float(meta["visible_contrast"]), str(meta["kind"]),
-                str(meta["phase"]))
+        return (clip, label, *self.fields(meta))
+
+    @staticmethod
+    def fields(meta: dict) -> tuple:
+        """Here: visible pixels, visible contrast (levels), motion kind, fall phase."""
+        return int(meta["visible_px"]), float(meta["visible_contrast"]), str(meta["kind"]), str(meta["phase"])
 
 
 def _bin_name(lo: int, hi: int | None) -> str:
@@ -126,7 +131,7 @@ def main() -> int:
     for name in args.subsets:
         overrides = {**SUBSETS, **NEGATIVE_SUBSETS}[name]
         cfg = config_with_overrides(base, overrides)
-        loader = torch.utils.data.DataLoader(_Subset(cfg, args.n), batch_size=32, num_workers=args.workers)
+        loader = torch.utils.data.DataLoader(TestSplitMeta(cfg, args.n), batch_size=32, num_workers=args.workers)
         probs: list[list[np.ndarray]] = [[] for _ in models]
         labels, visible, contrast, kinds, phases = [], [], [], [], []
         t0 = time.perf_counter()
