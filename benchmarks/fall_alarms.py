@@ -73,6 +73,18 @@ class _Footage(TestSplitMeta):
         return float(ev["t_leave_quay"]), float(ev["t_com_entry"]), bool(meta["mannequin"]), "+".join(what)
 
 
+def footage_overrides(frames: int) -> list[str]:
+    """The config overrides that make a test-split clip ``frames`` frames of footage (module doc)."""
+    return [f"clip.n_frames={frames}", "motion.fall_window=full", "sensor.drift_px=0.0"]
+
+
+def fall_interval(t_leave_s: float, fps: float, frames: int) -> tuple[int, int]:
+    """The annotated interval of a fall sequence: the first frame at or after ``t_leave_s`` (seconds from the
+    first frame) to the last frame, inclusive."""
+    first = max(int(np.ceil(t_leave_s * fps - 1e-9)), 0)
+    return min(first, frames - 1), frames - 1
+
+
 def _stack_scores(model, clip: torch.Tensor) -> np.ndarray:
     """Fall probability of every 3-frame stack of one clip (T, H, W), stride 1."""
     stacks = clip.unfold(0, STACK, 1).permute(0, 3, 1, 2)  # (T - 2, 3, H, W)
@@ -92,8 +104,7 @@ def footage(model, cfg, n: int, workers: int, frames: int) -> list[dict]:
             interval = None
             entry = None
             if int(y[0]) == 1:
-                first = max(int(np.ceil(float(t_leave[0]) * fps - 1e-9)), 0)
-                interval = (min(first, frames - 1), frames - 1)
+                interval = fall_interval(float(t_leave[0]), fps, frames)
                 entry = int(np.ceil(float(t_entry[0]) * fps - 1e-9))
             seqs.append({"scores": _stack_scores(model, clip[0]), "interval": interval, "entry_frame": entry,
                          "mannequin": bool(mannequin[0]), "what": what[0]})
@@ -146,9 +157,7 @@ def _false_alarms_by_content(seqs: list[dict], starts: np.ndarray, frames: int, 
         kind, *negs = s["what"].split("+")
         dec = SequenceDecisions("s", starts, s["scores"] >= 0.5, [], frames, STACK, 1)
         fa = {f"{k}/{n}": score_alarms([dec], AlarmRule(k, n, GAP_S, fps))["n_false_alarms"] for k, n in RULES}
-        for key in [f"kind:{kind}", *(f"with:{g}" for g in negs), "with:nothing" if not negs else None]:
-            if key is None:
-                continue
+        for key in [f"kind:{kind}", *(f"with:{g}" for g in negs or ["nothing"])]:
             row = out.setdefault(key, {"n_sequences": 0, **{r: 0 for r in fa}, **{f"sequences_alarmed_{r}": 0
                                                                                 for r in fa}})
             row["n_sequences"] += 1
@@ -194,7 +203,7 @@ def main() -> int:
     args = ap.parse_args()
     torch.set_num_threads(1)
     ck = load_detector(args.checkpoint, device="cpu")
-    long = [f"clip.n_frames={args.frames}", "motion.fall_window=full", "sensor.drift_px=0.0", *args.overrides]
+    long = [*footage_overrides(args.frames), *args.overrides]
     n_no_fall = args.n if args.no_fall is None else args.no_fall
     if args.real_only and not args.real_backgrounds:
         ap.error("--real-only needs --real-backgrounds DIR")

@@ -22,7 +22,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from fall_alarms import STACK, _Footage, _stack_scores  # noqa: E402
+from fall_alarms import STACK, _Footage, _stack_scores, fall_interval, footage_overrides  # noqa: E402
 
 from thermalsynth_torch.alarms import alarming_stacks  # noqa: E402
 from thermalsynth_torch.checkpoint import config_with_overrides, load_detector  # noqa: E402
@@ -79,7 +79,7 @@ def main() -> int:
     ck = load_detector(args.checkpoint, device="cpu")
     fps = 1.0 / ck.config.motion.frame_interval_s
     base = condition_config(ck.config, args.real_backgrounds, "still").to_dict()
-    long = [f"clip.n_frames={args.frames}", "motion.fall_window=full", "sensor.drift_px=0.0"]
+    long = footage_overrides(args.frames)
     rows = []
     wanted = (("person", "1.0", lambda lab, mq, sc: lab == 1 and not mq),
               ("mannequin", "1.0", lambda lab, mq, sc: lab == 1 and mq),
@@ -92,9 +92,7 @@ def main() -> int:
                 scores = _stack_scores(ck.model, clip)
             if not ok(int(label), mannequin, scores):
                 continue
-            interval = None
-            if int(label):
-                interval = (max(int(np.ceil(t_leave * fps - 1e-9)), 0), args.frames - 1)
+            interval = fall_interval(t_leave, fps, args.frames) if int(label) else None
             title = (f"{name}: test footage {i} ({what}), {args.frames / fps:.0f} s over real stills; "
                      "red band: the annotated fall; line: fall probability per stack (grey: 0.5); ticks: alarms")
             rows.append(_row(clip.numpy(), scores, interval, title))
