@@ -31,6 +31,18 @@ Variants (``--variants``):
   0.998 per step; ``torch.optim.swa_utils.AveragedModel``): rows ``ema_raw``
   (the run's own weights: the ``base`` row's, bit for bit) and ``ema0.99``
   ... (their training seconds include the three averages' updates);
+* ``hard_replay``: half of each replayed batch drawn with probability in
+  proportion to each seen clip's last loss (from its fresh step or its last
+  replay), half uniformly as in ``base``: the replays spent on the clips the
+  model gets wrong (prioritised replay), the steps the same;
+* ``hard_replay_is``: the same draws, each replayed clip's loss weighted by
+  the chance a uniform draw gives it against the chance the mixed draw gave
+  it (the importance weights of prioritised replay, normalised to at most 1
+  in the batch), so the expected gradient is the uniform one's;
+* ``replays4``: 4 replayed batches after each fresh one instead of the
+  config's ``train.replays_per_fresh``: more steps on the same clips;
+* ``focal``: the focal loss (gamma 2: each clip's cross-entropy times
+  (1 - p_true)^2) instead of the cross-entropy, the steps the same;
 * ``data_half`` / ``data_quarter``: the first 1/2 or 1/4 of the training clips
   with proportionally more replays, so the same steps as ``base`` on less
   data: how accuracy grows with the number of distinct clips.
@@ -92,6 +104,10 @@ VARIANTS: dict[str, dict] = {
     "full_res": {"model": lambda: small_cnn_full_res(2, 3)},
     "wd05": {"weight_decay": 0.05},
     "ema": {"ema": (0.99, 0.995, 0.998)},
+    "hard_replay": {"replay": "loss"},
+    "hard_replay_is": {"replay": "loss", "importance_weights": True},
+    "focal": {"focal_gamma": 2.0},
+    "replays4": {"replays": 4},
     "data_half": {"data_share": 2},
     "data_quarter": {"data_share": 4},
 }
@@ -200,7 +216,7 @@ def train_and_score(name: str, seed: int, cfg: Config, sets: dict) -> list[dict]
     tc = cfg.train
     if "weight_decay" in spec:
         tc = dataclasses.replace(tc, weight_decay=spec["weight_decay"])
-    replays = tc.replays_per_fresh if tc.replays_per_fresh is not None else 4
+    replays = spec.get("replays", tc.replays_per_fresh if tc.replays_per_fresh is not None else 4)
     share = spec.get("data_share", 1)
     torch.manual_seed(seed)
     if "model" in spec:
@@ -217,17 +233,38 @@ def train_and_score(name: str, seed: int, cfg: Config, sets: dict) -> list[dict]
     fresh = n_clips // b
     per_fresh = (1 + replays) * share  # the same steps as base on 1/share of the clips
     gen = torch.Generator().manual_seed(seed + 1000)
+    last_loss = torch.zeros(n_clips)
     model.train()
     t0 = time.perf_counter()
     for f in range(fresh):
         for group in opt.param_groups:
             group["lr"] = learning_rate(tc, f, fresh)
         for r in range(per_fresh):
-            idx = torch.arange(f * b, (f + 1) * b) if r == 0 else torch.randint(0, (f + 1) * b, (b,), generator=gen)
+            weights = None
+            if r == 0:
+                idx = torch.arange(f * b, (f + 1) * b)
+            elif spec.get("replay") == "loss":
+                half = b // 2
+                by_loss = torch.multinomial(last_loss[:(f + 1) * b] + 1e-6, b - half, replacement=True,
+                                            generator=gen)
+                idx = torch.cat([torch.randint(0, (f + 1) * b, (half,), generator=gen), by_loss])
+                if spec.get("importance_weights"):
+                    # the batch is a draw from the mixture q_i = (1/N + p_i) / 2: weight 1/(N q_i), at most 1
+                    p_loss = last_loss[:(f + 1) * b] + 1e-6
+                    p_loss = p_loss / p_loss.sum()
+                    w = 1.0 / (0.5 + 0.5 * len(p_loss) * p_loss[idx])
+                    weights = w / w.max()
+            else:
+                idx = torch.randint(0, (f + 1) * b, (b,), generator=gen)
             xb = x[idx].float() / 255
             if "augment" in spec:
                 xb = augment(xb, spec["augment"], gen)
-            loss = nn.functional.cross_entropy(model(xb), y[idx])
+            per_clip = nn.functional.cross_entropy(model(xb), y[idx], reduction="none")
+            last_loss[idx] = per_clip.detach()
+            if "focal_gamma" in spec:
+                # focal loss: (1 - p_true)^gamma down-weights the clips already got right
+                per_clip = per_clip * (1 - torch.exp(-per_clip)) ** spec["focal_gamma"]
+            loss = per_clip.mean() if weights is None else (per_clip * weights).sum() / weights.sum()
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

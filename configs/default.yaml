@@ -139,6 +139,9 @@ train:
   augment_gain: [1.0, 1.0]  # photometric jitter of each training step's clips (thermalsynth_torch.augment): gain,
   augment_gamma: [1.0, 1.0] # gamma (both log-uniform) and offset in 8-bit levels, per clip and use; all identity: off
   augment_offset: [0.0, 0.0]
+  fall_map_weight: 0.0      # > 0: an auxiliary loss on where the fall's pixels are (thermalsynth_torch.fall_map; configs/quick.yaml: 1.0)
+  fall_map_layer: auto      # the module it reads (auto: the last at 1/8 of the input or finer)
+  fall_map_pos_weight: 10.0
   lr: 0.001
   momentum: 0.9
   weight_decay: 0.0

@@ -53,6 +53,7 @@ train:
   lr: 0.003
   lr_schedule: onecycle
   weight_decay: 0.0001
+  fall_map_weight: 1.0     # the auxiliary fall-map loss (thermalsynth_torch.fall_map; README, "The fall map"): training only
   batch_size: 32
   epochs: 2
   passes: auto

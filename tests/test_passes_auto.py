@@ -38,7 +38,8 @@ def test_replay_store_walks_its_clips_in_reshuffled_rounds():
     first = torch.cat([store.batch(5)[2] for _ in range(2)])
     assert sorted(first.tolist()) == list(range(100, 110))  # one round: every stored clip once
     store.add(x[10:], torch.arange(10, 20) % 2, torch.arange(110, 120))
-    xs, ys, ids = store.batch(20)
+    xs, ys, ids, target = store.batch(20)
+    assert target is None  # nothing but clips stored
     assert sorted(ids.tolist()) == list(range(100, 120))  # the next round holds the late clips too
     assert torch.equal(xs[:, 0, 0, 0].long(), ids - 100) and torch.equal(ys, ids % 2)  # rows stay together
     with pytest.raises(RuntimeError, match="capacity of 40"):

@@ -394,6 +394,18 @@ class TrainConfig:
                               doc="photometric jitter: gamma, log-uniform per clip and use")
     augment_offset: tuple = _f((0.0, 0.0), range=True, ge=-128.0, le=128.0,
                                doc="photometric jitter: offset, uniform per clip and use, 8-bit levels")
+    fall_map_weight: float = _f(0.0, ge=0.0, le=100.0,
+                                doc="weight of the auxiliary fall-map loss (thermalsynth_torch.fall_map): a 1x1 "
+                                    "convolution on the features of one layer (fall_map_layer) predicts which "
+                                    "cells of the water crop hold the falling person's pixels, supervised by the "
+                                    "sample's own mask; used in training only (the saved model is the detector "
+                                    "alone); 0: off, the paper's cross-entropy only")
+    fall_map_layer: str = _f("auto", doc="fall_map_weight > 0: the module whose output the fall map is read "
+                                         "from, by its name in the detector (e.g. backbone.19); auto: the last "
+                                         "module whose output is at least 1/8 of the input's height and width")
+    fall_map_pos_weight: float = _f(10.0, gt=0.0, le=1000.0,
+                                    doc="fall_map_weight > 0: weight of the person's cells against the others in "
+                                        "the fall map's binary cross-entropy (a person covers a few of some 300)")
     val_size: int = _f(34596, ge=2, doc="fixed synthetic validation samples (paper: 17,298 per class)")
     test_size: int = _f(2000, ge=0, doc="synthetic test samples evaluated after training (0: skip)")
     test_checkpoint: str = _f("best", choices=("best", "last"),

@@ -106,6 +106,12 @@ class ThermalSynthDataset(IterableDataset):
             <thermalsynth_torch.sample.SampleMeta.as_dict>` (masks, box,
             motion kind, body parameters, background id, seed, index), which
             ``default_collate`` batches (absent values are -1, NaN or ``""``).
+        return_fall_map: also yield the sample's fall map, bool
+            ``[H_out, W_out]``: the falling person's pixels in the crop in
+            any frame, all False without a fall
+            (:func:`~thermalsynth_torch.fall_map.fall_map`; the target of
+            ``train.fall_map_weight``). With ``return_meta`` too the items
+            are ``(clip, label, fall_map, meta)``.
         block: contiguous indices per worker turn (use the batch size to get
             the same batch order for any number of workers).
         epoch: epoch of the training stream (see :meth:`set_epoch`).
@@ -126,7 +132,8 @@ class ThermalSynthDataset(IterableDataset):
 
     def __init__(self, config: Config | str | None = None, split: str = "train", num_samples: int | None = None,
                  return_meta: bool = False, block: int = 1, epoch: int = 0, start_batch: int = 0,
-                 rank: int | None = None, world: int | None = None, auto_epoch: bool = False) -> None:
+                 rank: int | None = None, world: int | None = None, auto_epoch: bool = False,
+                 return_fall_map: bool = False) -> None:
         super().__init__()
         if isinstance(config, Mapping):
             config = config_from_dict(dict(config))
@@ -146,6 +153,7 @@ class ThermalSynthDataset(IterableDataset):
         self.split = split
         self.num_samples = config.dataset.epoch_size if num_samples is None else num_samples
         self.return_meta = return_meta
+        self.return_fall_map = return_fall_map
         self.block = block
         self.rank, self.world = rank, world
         self.auto_epoch = auto_epoch
@@ -271,11 +279,14 @@ class ThermalSynthDataset(IterableDataset):
                                "NaN or Inf; please report it with the config")
         clip_t = torch.from_numpy(clip)
         label_t = torch.tensor(label, dtype=torch.int64)
+        out: tuple = (clip_t, label_t)
+        if self.return_fall_map:
+            out += (torch.from_numpy(meta.fall_map),)
         if self.return_meta:
             meta.seed = tuple(self.sample_seed(index))
             meta.index = int(index)
-            return clip_t, label_t, meta.as_dict()
-        return clip_t, label_t
+            out += (meta.as_dict(),)
+        return out
 
 
 def _validate_kinds(cfg: Config) -> None:

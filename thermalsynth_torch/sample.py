@@ -34,6 +34,7 @@ from .crowd import (
 from .display import Appearance, ThermalConditions, agc_gain_factor, scene_relative_levels
 from .distractors import KINDS as DISTRACTOR_KINDS
 from .distractors import DistractorParams, draw_distractors
+from .fall_map import fall_map
 from .motion import (
     FALL_KINDS,
     MotionClip,
@@ -672,7 +673,10 @@ class SampleMeta:
     (``people.bystander_ratio``); ``distractors`` the hard negatives per kind
     (``thermalsynth_torch.distractors``); ``phase`` the fall phase the
     frames show (:data:`~thermalsynth_torch.motion.FALL_PHASES`: ``mid_air``,
-    ``splash``, ``after_entry``; ``""`` for every other kind). The dataset sets ``seed`` (the
+    ``splash``, ``after_entry``; ``""`` for every other kind); ``fall_map``
+    bool (H_out, W_out), the falling person's pixels in the warped crop in
+    any frame, all False without a fall (:func:`~thermalsynth_torch.fall_map.fall_map`;
+    without the camera shake's shift of at most a few pixels). The dataset sets ``seed`` (the
     generator's entropy ``[seed, split_id, index]``) and ``index``.
     """
 
@@ -698,6 +702,7 @@ class SampleMeta:
     n_bystanders: int = 0
     distractors: dict[str, int] = dataclasses.field(default_factory=dict)
     phase: str = ""
+    fall_map: np.ndarray | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """The fields as a dict that ``torch.utils.data.default_collate`` batches.
@@ -713,7 +718,8 @@ class SampleMeta:
         not set by the dataset. ``timings_ms`` holds every stage. ``sensor`` the
         sensor draws (:class:`~thermalsynth_torch.sensor.SensorParams`; the
         identity when the sensor model is off). ``mannequin`` False, ``air_c``
-        and ``water_c`` NaN unless ``people.preset`` is ``insulated``; ``phase`` ``""`` without a fall.
+        and ``water_c`` NaN unless ``people.preset`` is ``insulated``; ``phase``
+        ``""`` and ``fall_map`` all False without a fall.
         """
         t = self.mask.shape[0]
         geom = self.person_geometry
@@ -735,7 +741,7 @@ class SampleMeta:
             "index": -1 if self.index is None else int(self.index),
             "sensor": (self.sensor or SensorParams.identity(t)).as_dict(),
             "mannequin": bool(self.mannequin), "air_c": float(self.air_c), "water_c": float(self.water_c),
-            "n_bystanders": int(self.n_bystanders), "phase": self.phase,
+            "n_bystanders": int(self.n_bystanders), "phase": self.phase, "fall_map": self.fall_map,
             "distractors": {k: int(self.distractors.get(k, 0)) for k in DISTRACTOR_KINDS},
         }
 
@@ -950,7 +956,8 @@ def render_sample_steps(cfg: Config, st: WorkerState, rng: np.random.Generator, 
                       visible_contrast=contrast,
                       sensor=sensor, mannequin=mannequin,
                       air_c=math.nan if cond is None else cond.air_c,
-                      water_c=math.nan if cond is None else cond.water_c)
+                      water_c=math.nan if cond is None else cond.water_c,
+                      fall_map=fall_map(inside, label, cfg.warp.height, cfg.warp.width))
     meta.n_bystanders = max(len(crowd) - 1, 0)
     if distractors is not None:
         meta.distractors = distractors.counts()

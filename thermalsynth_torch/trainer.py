@@ -47,6 +47,7 @@ from .checkpoint import atomic_save, atomic_write_text, checkpoint_dict, read_ch
 from .config import Config, ConfigError
 from .dataset import ThermalSynthDataset, shard_blocks
 from .distributed import Dist, SetupError, one_line
+from .fall_map import FallMapHead, WithFallMap, fall_map_loss, fall_map_targets
 from .metrics import CM_LAYOUT, Metrics, nan_to_none
 from .models import FallDetector, build_model
 
@@ -86,12 +87,14 @@ class ClipStream(ThermalSynthDataset):
     rank given explicitly (not read from the environment), so that a stream
     can also be a whole split on one rank. ``block`` is the loader's batch
     size; ``start_batch`` restarts the rank's batch sequence (mid-epoch resume).
+    With ``fall_map`` it yields ``(clip, label, index, fall_map)``
+    (``train.fall_map_weight``; :mod:`~thermalsynth_torch.fall_map`).
     """
 
     def __init__(self, config: Config, split: str, num_samples: int, block: int, rank: int = 0, world: int = 1,
-                 epoch: int = 0, start_batch: int = 0) -> None:
+                 epoch: int = 0, start_batch: int = 0, fall_map: bool = False) -> None:
         super().__init__(config, split=split, num_samples=num_samples, block=block, epoch=epoch,
-                         start_batch=start_batch, rank=rank, world=world)
+                         start_batch=start_batch, rank=rank, world=world, return_fall_map=fall_map)
 
     def __iter__(self):
         info = get_worker_info()
@@ -105,8 +108,8 @@ class ClipStream(ThermalSynthDataset):
                 item = next(stream, None)
             if item is None:
                 return
-            i, (clip, label) = item
-            yield clip, label, torch.tensor(i, dtype=torch.int64)
+            i, (clip, label, *fall_map) = item
+            yield clip, label, torch.tensor(i, dtype=torch.int64), *fall_map
 
 
 @contextlib.contextmanager
@@ -217,32 +220,43 @@ class ReplayStore:
         self.x: Tensor | None = None
         self.y = torch.empty(capacity, dtype=torch.int64)
         self.idx = torch.empty(capacity, dtype=torch.int64)
+        self.target: Tensor | None = None
         self.n = 0
         self._order = torch.empty(0, dtype=torch.int64)
 
     def __len__(self) -> int:
         return self.n
 
-    def add(self, x: Tensor, y: Tensor, idx: Tensor) -> None:
-        """Keep a batch: ``x`` uint8 (B, T, H, W), labels and sample indices (B,)."""
+    def add(self, x: Tensor, y: Tensor, idx: Tensor, target: Tensor | None = None) -> None:
+        """Keep a batch: ``x`` uint8 (B, T, H, W), labels and sample indices (B,),
+        and the fall-map targets (B, 1, h, w) in {0, 1} where the run has them
+        (kept as bool: on the head's grid, a few hundred bytes a clip)."""
         b = len(y)
         if self.n + b > self.capacity:
             raise RuntimeError(f"replay store: {self.n} + {b} clips exceed its capacity of {self.capacity}")
         if self.x is None:
             self.x = torch.empty((self.capacity, *x.shape[1:]), dtype=torch.uint8)
+        if target is not None and self.target is None:
+            self.target = torch.zeros((self.capacity, *target.shape[1:]), dtype=torch.bool)
+        if (target is None) != (self.target is None):
+            raise RuntimeError("replay store: every batch or none must come with fall-map targets")
         self.x[self.n:self.n + b] = x
         self.y[self.n:self.n + b] = y
         self.idx[self.n:self.n + b] = idx
+        if target is not None:
+            self.target[self.n:self.n + b] = target.cpu() > 0.5
         self.n += b
 
-    def batch(self, size: int) -> tuple[Tensor, Tensor, Tensor]:
-        """``size`` stored clips (uint8), labels, indices; the next of the current round."""
+    def batch(self, size: int) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
+        """``size`` stored clips (uint8), labels, indices and fall-map targets
+        (float32, None without); the next of the current round."""
         if self.n == 0:
             raise RuntimeError("replay store: empty")
         while len(self._order) < size:
             self._order = torch.cat([self._order, torch.randperm(self.n, generator=self.gen)])
         take, self._order = self._order[:size], self._order[size:]
-        return self.x[take], self.y[take], self.idx[take]
+        target = None if self.target is None else self.target[take].to(torch.float32)
+        return self.x[take], self.y[take], self.idx[take], target
 
 
 # --------------------------------------------------------------------------- optimiser
@@ -524,7 +538,15 @@ class Trainer:
         self.model = model.to(d.device)
         if tc.channels_last:
             self.model = self.model.to(memory_format=torch.channels_last)
-        self.opt = make_optimizer(self.model, tc)
+        # What the optimiser steps: the detector, with the fall-map head where train.fall_map_weight > 0
+        # (training only: checkpoints keep the detector as its own model, and the head beside it).
+        self.fall_map_head: FallMapHead | None = None
+        trained: nn.Module = self.model
+        if tc.fall_map_weight > 0:
+            self.fall_map_head = FallMapHead(self.model, tc.fall_map_layer,
+                                             (cfg.clip.n_frames, cfg.warp.height, cfg.warp.width)).to(d.device)
+            trained = WithFallMap(self.model, self.fall_map_head)
+        self.opt = make_optimizer(trained, tc)
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp and d.device.type == "cuda")
         self.jitter = PhotometricJitter.from_config(tc)
         # One epoch: ``passes`` passes over the stream's batches, the first streamed, the rest replayed.
@@ -547,10 +569,10 @@ class Trainer:
             self._restore(resume)
             if d.main and resume_path is not None:
                 self._carry_best(Path(resume_path).parent)
-        self.net: nn.Module = self.model
+        self.net: nn.Module = trained
         if d.on:
             self.net = nn.parallel.DistributedDataParallel(
-                self.model, device_ids=[d.device.index] if d.device.type == "cuda" else None)
+                trained, device_ids=[d.device.index] if d.device.type == "cuda" else None)
         self.val = EvalSet(cfg, "val", tc.val_size, d, cfg.eval.batch_size)
 
     # ------------------------------------------------------------------ state
@@ -566,6 +588,15 @@ class Trainer:
                 f"train.num_workers={ck['num_workers']}; resume with the same (this run: {d.world}, "
                 f"{tc.num_workers}), or from an epoch-end last.pt")
         self.model.backbone.load_state_dict(ck["model"])
+        if self.fall_map_head is not None:
+            if ck.get("fall_map_head") is None:
+                raise SetupError("--resume: the checkpoint was trained without the fall-map head "
+                                 f"(train.fall_map_weight 0); this run has train.fall_map_weight="
+                                 f"{tc.fall_map_weight}: resume with the checkpoint's own setting")
+            self.fall_map_head.load_state_dict(ck["fall_map_head"])
+        elif ck.get("fall_map_head") is not None:
+            raise SetupError("--resume: the checkpoint was trained with the fall-map head (train.fall_map_weight "
+                             "> 0); this run has train.fall_map_weight=0: resume with the checkpoint's own setting")
         self.opt.load_state_dict(ck["optimizer"])
         if ck.get("scaler"):
             self.scaler.load_state_dict(ck["scaler"])
@@ -594,6 +625,7 @@ class Trainer:
         }
         if kind == "last":
             fields.update({"optimizer": self.opt.state_dict(),
+                           "fall_map_head": None if self.fall_map_head is None else self.fall_map_head.state_dict(),
                            "scaler": self.scaler.state_dict() if self.scaler.is_enabled() else None,
                            "position": dataclasses.asdict(self.pos)})
         return checkpoint_dict(kind, self.model.backbone, self.tc.model, self.tc.num_classes,
@@ -698,22 +730,23 @@ class Trainer:
         replay = tc.passes > 1
         start = 0 if replay else pos.step
         stream, bar = self._epoch_start(start, self.steps, pos.step, f"epoch {pos.epoch}")
-        store: list[tuple[Tensor, Tensor, Tensor]] = []
+        store: list[tuple[Tensor, ...]] = []
         try:
             self._t_prev = time.perf_counter()
-            for b, (x, y, idx) in enumerate(self._batches(make_loader(stream, self.cfg, d.device)), start):
+            for b, (x, y, idx, *fmap) in enumerate(self._batches(make_loader(stream, self.cfg, d.device)), start):
                 if b >= self.pass_steps:
                     break  # this rank has a batch more than the smallest rank
+                target = self._fall_map_targets(fmap)
                 if replay:
-                    store.append((to_uint8(x), y, idx))
+                    store.append((to_uint8(x), y, idx) if target is None else (to_uint8(x), y, idx, target > 0.5))
                 if b < pos.step:
                     continue  # rebuilding the store of a resumed epoch: trained on already
-                if not self._train_batch(x, y, idx, bar) or self.signal:
+                if not self._train_batch(x, y, idx, bar, target) or self.signal:
                     return False
             if replay and len(store) < min(self.pass_steps, self.steps):
                 return False  # the stream ended early (a stop signal)
             if replay:
-                xs, ys, ids = (torch.cat(parts) for parts in zip(*store, strict=True))
+                xs, ys, ids, *targets = (torch.cat(parts) for parts in zip(*store, strict=True))
                 store.clear()
             for p in range(1, tc.passes):
                 order = self._replay_order(len(ys), p)
@@ -721,7 +754,8 @@ class Trainer:
                     if p * self.pass_steps + j < pos.step:
                         continue
                     self._t_prev = time.perf_counter()
-                    if not self._train_batch(xs[chunk].float().div_(255.0), ys[chunk], ids[chunk], bar) \
+                    target = targets[0][chunk].float() if targets else None
+                    if not self._train_batch(xs[chunk].float().div_(255.0), ys[chunk], ids[chunk], bar, target) \
                             or self.signal:
                         return False
         finally:
@@ -758,8 +792,8 @@ class Trainer:
             self._t_prev = time.perf_counter()
             while pos.fresh < self.pass_steps and not self.signal:
                 if skip:  # rebuilding the store of a resumed epoch: trained on already
-                    x, y, idx = fresh.get(block=True)
-                    store.add(to_uint8(x), y, idx)
+                    x, y, idx, *fmap = fresh.get(block=True)
+                    store.add(to_uint8(x), y, idx, self._fall_map_targets(fmap))
                     skip -= 1
                     self._t_prev = time.perf_counter()
                     continue
@@ -772,16 +806,17 @@ class Trainer:
                     may_replay = len(store) > 0 and pos.replayed < (tc.max_passes - 1) * pos.fresh
                     go_fresh = not may_replay or self._all_ranks(pending is not None)
                 if go_fresh:
-                    x, y, idx = pending if pending is not None else fresh.get(block=True)
+                    x, y, idx, *fmap = pending if pending is not None else fresh.get(block=True)
                     pending = None
-                    store.add(to_uint8(x), y, idx)
+                    target = self._fall_map_targets(fmap)
+                    store.add(to_uint8(x), y, idx, target)
                     pos.fresh += 1
                     bar.update(len(y) * d.world)
                 else:
-                    xs, y, idx = store.batch(tc.batch_size)
+                    xs, y, idx, target = store.batch(tc.batch_size)
                     x = xs.float().div_(255.0)
                     pos.replayed += 1
-                if not self._train_batch(x, y, idx, bar) or self.signal:
+                if not self._train_batch(x, y, idx, bar, target) or self.signal:
                     return False
         except StopIteration:
             return False  # the stream ended early (a stop signal)
@@ -797,7 +832,7 @@ class Trainer:
         steps (in clips of every rank) of which ``done_steps`` are done."""
         d, tc = self.d, self.tc
         stream = ClipStream(self.cfg, "train", self.cfg.dataset.epoch_size, tc.batch_size, d.rank, d.world,
-                            epoch=self.pos.epoch, start_batch=start_batch)
+                            epoch=self.pos.epoch, start_batch=start_batch, fall_map=self.fall_map_head is not None)
         self.net.train()
         per_step = tc.batch_size * d.world
         return stream, progress(total=total_steps * per_step, desc=desc, main=d.main, initial=done_steps * per_step)
@@ -813,12 +848,18 @@ class Trainer:
         function of seed, epoch, pass and rank only)."""
         return torch.randperm(n, generator=seeded_generator(self.cfg.seed, self.pos.epoch, p, self.d.rank))
 
-    def _train_batch(self, x: Tensor, y: Tensor, idx: Tensor, bar) -> bool:
+    def _fall_map_targets(self, fmap: list[Tensor]) -> Tensor | None:
+        """A loader batch's fall maps (B, H, W) on the head's grid (B, 1, h, w); None without the head."""
+        if self.fall_map_head is None:
+            return None
+        return fall_map_targets(fmap[0], self.fall_map_head.size)
+
+    def _train_batch(self, x: Tensor, y: Tensor, idx: Tensor, bar, target: Tensor | None = None) -> bool:
         """One step on this batch and its bookkeeping; False when a stop was asked for."""
         pos, tc, d = self.pos, self.tc, self.d
         t_data = time.perf_counter()
         pos.data_wait_s += t_data - self._t_prev
-        self.step(x, y)
+        self.step(x, y, target)
         if self.debug is not None:
             loss_sum, _, n = self.flush()
             self.debug["train"].append({"epoch": pos.epoch, "step": pos.step, "indices": idx.tolist(),
@@ -858,8 +899,10 @@ class Trainer:
                 raise
             yield batch
 
-    def step(self, x: Tensor, y: Tensor) -> None:
-        """One SGD step; its loss and correct count go to the running sums."""
+    def step(self, x: Tensor, y: Tensor, fall_map_target: Tensor | None = None) -> None:
+        """One SGD step; its loss and correct count go to the running sums
+        (the label's cross-entropy: the fall map's loss, where there is one,
+        is stepped on but not logged)."""
         d = self.d
         # The rate is a pure function of the step: a resumed run needs no scheduler state.
         # passes: auto: the schedule follows the fresh batches (the replayed steps between them keep the rate)
@@ -873,10 +916,17 @@ class Trainer:
         x = prepare(x, self.tc.channels_last)
         y = y.to(d.device, non_blocking=True)
         with autocast(d.device, self.amp):
-            logits = self.net(x)
-            loss = nn.functional.cross_entropy(logits.float(), y)
+            if self.fall_map_head is None:
+                logits = self.net(x)
+                loss = nn.functional.cross_entropy(logits.float(), y)
+                total = loss
+            else:
+                logits, map_logits = self.net(x)
+                loss = nn.functional.cross_entropy(logits.float(), y)
+                total = loss + self.tc.fall_map_weight * fall_map_loss(
+                    map_logits, fall_map_target.to(d.device, non_blocking=True), self.tc.fall_map_pos_weight)
         self.opt.zero_grad(set_to_none=True)
-        self.scaler.scale(loss).backward()
+        self.scaler.scale(total).backward()
         self.scaler.step(self.opt)
         self.scaler.update()
         # Summed on the device: reading them back every step would make CUDA wait.
