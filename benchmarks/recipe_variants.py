@@ -41,6 +41,10 @@ Variants (``--variants``):
   in the batch), so the expected gradient is the uniform one's;
 * ``replays4``: 4 replayed batches after each fresh one instead of the
   config's ``train.replays_per_fresh``: more steps on the same clips;
+* ``fall_map`` / ``fall_map3``: the auxiliary fall-map loss
+  (``train.fall_map_weight`` 1 or 3, :mod:`thermalsynth_torch.fall_map`: a
+  1x1 conv on the detector's features at 1/8 of the input predicts where the
+  falling person's pixels are), the steps the same;
 * ``focal``: the focal loss (gamma 2: each clip's cross-entropy times
   (1 - p_true)^2) instead of the cross-entropy, the steps the same;
 * ``data_half`` / ``data_quarter``: the first 1/2 or 1/4 of the training clips
@@ -90,6 +94,7 @@ from thermalsynth_torch import load_config  # noqa: E402
 from thermalsynth_torch.augment import PhotometricJitter  # noqa: E402
 from thermalsynth_torch.config import Config  # noqa: E402
 from thermalsynth_torch.dataset import ThermalSynthDataset  # noqa: E402
+from thermalsynth_torch.fall_map import FallMapHead, WithFallMap, fall_map_loss, fall_map_targets  # noqa: E402
 from thermalsynth_torch.models import FallDetector, build_model, small_cnn, small_cnn_full_res  # noqa: E402
 from thermalsynth_torch.realeval import condition_config  # noqa: E402
 from thermalsynth_torch.trainer import learning_rate, make_optimizer  # noqa: E402
@@ -107,6 +112,8 @@ VARIANTS: dict[str, dict] = {
     "hard_replay": {"replay": "loss"},
     "hard_replay_is": {"replay": "loss", "importance_weights": True},
     "focal": {"focal_gamma": 2.0},
+    "fall_map": {"fall_map_weight": 1.0},
+    "fall_map3": {"fall_map_weight": 3.0},
     "replays4": {"replays": 4},
     "data_half": {"data_share": 2},
     "data_quarter": {"data_share": 4},
@@ -120,38 +127,43 @@ PHOTO = PhotometricJitter(gain=(0.8, 1.25), gamma=(0.8, 1.25), offset_levels=(-0
 
 
 def _collate(batch):
-    clips, labels, metas = zip(*batch, strict=True)
+    clips, labels, *fall_maps, metas = zip(*batch, strict=True)
     return (torch.stack([(torch.as_tensor(c) * 255).round().to(torch.uint8) for c in clips]),
             torch.as_tensor(labels),
             [(m["kind"], m["phase"], bool(m["mannequin"]), int(m["visible_px"]), float(m["visible_contrast"]))
-             for m in metas])
+             for m in metas], *(torch.stack(f) for f in fall_maps))
 
 
 def _one_thread(_worker_id: int) -> None:
     torch.set_num_threads(1)
 
 
-def generate(cfg: Config, split: str, n: int) -> tuple[np.ndarray, np.ndarray, list]:
+def generate(cfg: Config, split: str, n: int, fall_maps: bool = False) -> tuple:
     """``n`` clips of ``split`` as uint8 levels (N, T, H, W), their labels and
-    ``(kind, phase, mannequin, visible_px, visible_contrast)``."""
-    ds = ThermalSynthDataset(cfg, split=split, num_samples=n, return_meta=True, block=32)
+    ``(kind, phase, mannequin, visible_px, visible_contrast)``; with
+    ``fall_maps`` also their fall maps, bool (N, H, W)."""
+    ds = ThermalSynthDataset(cfg, split=split, num_samples=n, return_meta=True, block=32,
+                             return_fall_map=fall_maps)
     dl = torch.utils.data.DataLoader(ds, batch_size=32, num_workers=2, collate_fn=_collate,
                                      multiprocessing_context="fork", worker_init_fn=_one_thread)
-    xs, ys, metas = [], [], []
-    for x, y, m in dl:
+    xs, ys, metas, fms = [], [], [], []
+    for x, y, m, *fm in dl:
         xs.append(x)
         ys.append(y)
         metas += m
-    return torch.cat(xs).numpy(), torch.cat(ys).numpy(), metas
+        fms += fm
+    out = (torch.cat(xs).numpy(), torch.cat(ys).numpy(), metas)
+    return (*out, torch.cat(fms).numpy()) if fall_maps else out
 
 
 def cache_files(folder: Path, name: str) -> list[Path]:
-    """The clips, labels and metadata files of set ``name`` in a ``--cache`` folder."""
-    return [folder / f"{name}_{k}" for k in ("x.npy", "y.npy", "meta.json")]
+    """The clips, labels and metadata files of set ``name`` in a ``--cache``
+    folder (and the fall maps of the training set)."""
+    return [folder / f"{name}_{k}" for k in ("x.npy", "y.npy", "meta.json", *(("fall_map.npy",) * (name == "train")))]
 
 
-def read_cached(files: list[Path]) -> tuple[np.ndarray, np.ndarray, list]:
-    return np.load(files[0]), np.load(files[1]), json.loads(files[2].read_text())
+def read_cached(files: list[Path]) -> tuple:
+    return (np.load(files[0]), np.load(files[1]), json.loads(files[2].read_text()), *map(np.load, files[3:]))
 
 
 def clip_sets(cfg: Config, args: argparse.Namespace) -> dict[str, tuple[np.ndarray, np.ndarray, list]]:
@@ -174,19 +186,21 @@ def clip_sets(cfg: Config, args: argparse.Namespace) -> dict[str, tuple[np.ndarr
     for name, (c, split, n) in todo.items():
         files = cache_files(args.cache, name) if args.cache else None
         if files and all(f.exists() for f in files):
-            x, y, meta = read_cached(files)
-            if len(y) != n:
-                raise SystemExit(f"--cache {args.cache}: {name} holds {len(y)} clips, not {n}")
+            out[name] = read_cached(files)
+            if len(out[name][1]) != n:
+                raise SystemExit(f"--cache {args.cache}: {name} holds {len(out[name][1])} clips, not {n}")
         else:
             t0 = time.perf_counter()
-            x, y, meta = generate(c, split, n)
+            out[name] = generate(c, split, n, fall_maps=name == "train")
             print(f"generated {n} {name} clips in {time.perf_counter() - t0:.0f} s", flush=True)
             if files:
                 args.cache.mkdir(parents=True, exist_ok=True)
+                x, y, meta, *fall_map = out[name]
                 np.save(files[0], x)
                 np.save(files[1], y)
                 files[2].write_text(json.dumps(meta))
-        out[name] = (x, y, meta)
+                for f, a in zip(files[3:], fall_map, strict=True):
+                    np.save(f, a)
     return out
 
 
@@ -223,12 +237,19 @@ def train_and_score(name: str, seed: int, cfg: Config, sets: dict) -> list[dict]
         model = FallDetector(spec["model"](), name, tc.num_classes, cfg.clip.n_frames)
     else:
         model = build_model(tc.model, tc.num_classes, cfg.clip.n_frames)
-    opt = make_optimizer(model, tc)
+    head = None
+    trained: nn.Module = model
+    if "fall_map_weight" in spec:
+        head = FallMapHead(model, "auto", tuple(sets["train"][0].shape[1:]))
+        trained = WithFallMap(model, head)
+    opt = make_optimizer(trained, tc)
     averages = {f"ema{d:g}": AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(d), use_buffers=True)
                 for d in spec.get("ema", ())}
-    x_all, y_all, _ = sets["train"]
+    x_all, y_all, _, fall_maps = sets["train"]
     n_clips = len(y_all) // share
     x, y = torch.from_numpy(x_all[:n_clips]), torch.from_numpy(y_all[:n_clips])
+    if head is not None:
+        targets = fall_map_targets(torch.from_numpy(fall_maps[:n_clips]), head.size) > 0.5
     b = tc.batch_size
     fresh = n_clips // b
     per_fresh = (1 + replays) * share  # the same steps as base on 1/share of the clips
@@ -259,12 +280,18 @@ def train_and_score(name: str, seed: int, cfg: Config, sets: dict) -> list[dict]
             xb = x[idx].float() / 255
             if "augment" in spec:
                 xb = augment(xb, spec["augment"], gen)
-            per_clip = nn.functional.cross_entropy(model(xb), y[idx], reduction="none")
+            if head is None:
+                logits = model(xb)
+            else:
+                logits, maps = trained(xb)
+            per_clip = nn.functional.cross_entropy(logits, y[idx], reduction="none")
             last_loss[idx] = per_clip.detach()
             if "focal_gamma" in spec:
                 # focal loss: (1 - p_true)^gamma down-weights the clips already got right
                 per_clip = per_clip * (1 - torch.exp(-per_clip)) ** spec["focal_gamma"]
             loss = per_clip.mean() if weights is None else (per_clip * weights).sum() / weights.sum()
+            if head is not None:
+                loss = loss + spec["fall_map_weight"] * fall_map_loss(maps, targets[idx].float(), 10.0)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -282,9 +309,10 @@ def score(model: nn.Module, name: str, seed: int, sets: dict, extra: dict) -> di
     row = {"variant": name, "seed": seed, "params": sum(p.numel() for p in model.parameters()), **extra}
     model.eval()
     with torch.no_grad():
-        for set_name, (xs, ys, metas) in sets.items():
+        for set_name, clips in sets.items():
             if set_name == "train":
                 continue
+            xs, ys, metas = clips
             xt = torch.from_numpy(xs)
             prob = torch.cat([torch.softmax(model(xt[i:i + 250].float() / 255), 1)[:, 1]
                               for i in range(0, len(xt), 250)]).numpy()

@@ -1,4 +1,6 @@
-# Quick CPU run: 19.5 minutes on an idle 2-core AMD EPYC with AVX-512 (2026-12-23;
+# Quick CPU run: 19.5 minutes on an idle 2-core AMD EPYC with AVX-512 (2026-12-23,
+# before the fall map, whose head is one 1x1 convolution: this stop's runs with it
+# shared the machine with the test suite or a benchmark and took 26-35 minutes;
 # 15.7 for the recipe before it, 10,000 fresh clips an epoch with 4 replays; that
 # recipe took 34-42 minutes on the AVX2 machines of earlier sessions), clip
 # generation and scoring included: at the end the last epoch's model
@@ -35,6 +37,14 @@
 #   steps are 0.6x as fast, so fewer replayed steps, and it reads a camera
 #   shake of the real frames as a fall more often; README, "Results on real
 #   frames");
+# * an auxiliary loss on where the fall is (train.fall_map_weight: 1.0,
+#   thermalsynth_torch.fall_map): a 1x1 convolution on the network's features at
+#   1/8 of the input predicts which cells of the crop hold the falling person's
+#   pixels, from the sample's own mask; training only, the saved model is the
+#   detector alone. Over four seeds on the same 10,000 clips it gained 1.7 points
+#   on the validation split and 1.2-1.55 on the real composites, and found 9
+#   points more of the mannequins (benchmarks/recipe_variants.py; README, "The
+#   fall map");
 # * AdamW with a onecycle learning-rate schedule: with the previous four-layer
 #   small CNN on 8,000 cached clips, six passes reached 93 % test accuracy
 #   against 90 % for SGD (lr 5e-3, momentum 0.9) in the same steps;

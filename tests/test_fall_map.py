@@ -181,6 +181,12 @@ def test_training_with_the_fall_map_resumes_exactly_and_saves_the_detector_alone
     assert "train.fall_map_weight" in capsys.readouterr().err
 
 
+def test_a_fall_map_layer_that_is_not_there_stops_the_run_before_training(tmp_path, capsys):
+    assert T.main(tiny(tmp_path / "bad", "train.fall_map_weight=1", "train.fall_map_layer=backbone.99")) == 2
+    err = capsys.readouterr().err
+    assert "train.fall_map_layer: 'backbone.99' is not a module" in err and "Traceback" not in err
+
+
 def test_training_with_the_fall_map_under_passes_auto(tmp_path, monkeypatch):
     # passes: auto keeps each fresh batch's targets in the replay store beside its clips
     monkeypatch.setenv(DEBUG_ENV, str(tmp_path / "dbg"))

@@ -300,10 +300,10 @@ def test_replay_store_too_large_is_refused_before_training(tmp_path, capsys):
 def test_sigterm_finishes_the_step_and_writes_a_mid_epoch_checkpoint(tmp_path, monkeypatch):
     real_step = Trainer.step
 
-    def step(self, x, y):  # the signal arrives in the middle of the second step
+    def step(self, x, y, *target):  # the signal arrives in the middle of the second step
         if self.pos.step == 1:
             os.kill(os.getpid(), signal.SIGTERM)
-        real_step(self, x, y)
+        real_step(self, x, y, *target)
 
     monkeypatch.setattr(Trainer, "step", step)
     before = signal.getsignal(signal.SIGTERM)

@@ -25,6 +25,8 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
 
+from .config import ConfigError
+
 AUTO_LAYER = "auto"
 TAP_FRACTION = 8
 """``train.fall_map_layer: auto`` reads the last module whose output is at
@@ -99,8 +101,9 @@ def fall_map_tap(model: nn.Module, layer: str, input_shape: tuple[int, int, int]
     output for clips of ``input_shape`` ``(T, H, W)``. ``layer``: a module's
     name in ``model`` (``dict(model.named_modules())``) or ``"auto"`` (the
     last module to output ``(B, C, h, w)`` with ``h >= H // 8`` and
-    ``w >= W // 8``). Raises ``ValueError`` naming ``train.fall_map_layer``
-    where there is none or its output is not a feature map."""
+    ``w >= W // 8``). Raises :class:`~thermalsynth_torch.config.ConfigError`
+    naming ``train.fall_map_layer`` where there is none or its output is not
+    a feature map."""
     was_training = model.training
     model.eval()  # no batch-norm statistics move in the probe
     try:
@@ -108,7 +111,7 @@ def fall_map_tap(model: nn.Module, layer: str, input_shape: tuple[int, int, int]
         if layer != AUTO_LAYER:
             mods = dict(model.named_modules())
             if layer not in mods or not layer:
-                raise ValueError(f"train.fall_map_layer: {layer!r} is not a module of the model; some are: "
+                raise ConfigError(f"train.fall_map_layer: {layer!r} is not a module of the model; some are: "
                                  f"{', '.join(n for n, _ in outs[-8:])}")
             got: dict[str, Tensor] = {}
             h = mods[layer].register_forward_hook(lambda _m, _i, out: got.__setitem__("out", out))
@@ -119,14 +122,14 @@ def fall_map_tap(model: nn.Module, layer: str, input_shape: tuple[int, int, int]
                 h.remove()
             out = got.get("out")
             if not isinstance(out, Tensor) or out.ndim != 4:
-                raise ValueError(f"train.fall_map_layer: {layer!r} outputs "
+                raise ConfigError(f"train.fall_map_layer: {layer!r} outputs "
                                  f"{None if out is None else tuple(getattr(out, 'shape', ()))}, not a feature map "
                                  "(B, C, h, w)")
             return layer, int(out.shape[1]), (int(out.shape[2]), int(out.shape[3]))
         hh, ww = input_shape[1] // TAP_FRACTION, input_shape[2] // TAP_FRACTION
         fine = [(n, o) for n, o in outs if o.ndim == 4 and o.shape[2] >= hh and o.shape[3] >= ww]
         if not fine:
-            raise ValueError(f"train.fall_map_layer: auto found no module with a feature map of at least "
+            raise ConfigError(f"train.fall_map_layer: auto found no module with a feature map of at least "
                              f"{hh}x{ww}; name one")
         name, out = fine[-1]
         return name, int(out.shape[1]), (int(out.shape[2]), int(out.shape[3]))
