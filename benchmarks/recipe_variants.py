@@ -249,7 +249,8 @@ def train_and_score(name: str, seed: int, cfg: Config, sets: dict) -> list[dict]
     n_clips = len(y_all) // share
     x, y = torch.from_numpy(x_all[:n_clips]), torch.from_numpy(y_all[:n_clips])
     if head is not None:
-        targets = fall_map_targets(torch.from_numpy(fall_maps[:n_clips]), head.size) > 0.5
+        targets = torch.cat([fall_map_targets(torch.from_numpy(fall_maps[i:i + 1000]), head.size) > 0.5
+                             for i in range(0, n_clips, 1000)])  # in chunks: 0.2 GB of maps, not 0.85 as float32
     b = tc.batch_size
     fresh = n_clips // b
     per_fresh = (1 + replays) * share  # the same steps as base on 1/share of the clips

@@ -16,7 +16,7 @@ from test_train import debug_record, tiny, tiny_net  # noqa: E402
 
 from thermalsynth_torch import ThermalSynthDataset, load_config  # noqa: E402
 from thermalsynth_torch import train as T  # noqa: E402
-from thermalsynth_torch.checkpoint import load_detector  # noqa: E402
+from thermalsynth_torch.checkpoint import checkpoint_dict, load_detector  # noqa: E402
 from thermalsynth_torch.config import ConfigError  # noqa: E402
 from thermalsynth_torch.fall_map import (  # noqa: E402
     FallMapHead,
@@ -27,7 +27,7 @@ from thermalsynth_torch.fall_map import (  # noqa: E402
     fall_map_targets,
 )
 from thermalsynth_torch.models import FallDetector, build_model  # noqa: E402
-from thermalsynth_torch.trainer import DEBUG_ENV  # noqa: E402
+from thermalsynth_torch.trainer import DEBUG_ENV, ReplayStore  # noqa: E402
 from thermalsynth_torch.warp import water_warp_opencv  # noqa: E402
 
 
@@ -78,11 +78,14 @@ def test_the_layer_read_is_the_last_at_an_eighth_of_the_input_or_the_one_named()
     # small_cnn: the conv pair at 1/8 ends with the ReLU backbone.19 (23 x 14 of 185 x 115), then a pool to 1/16
     assert fall_map_tap(det, "auto", (3, 185, 115)) == ("backbone.19", 48, (23, 14))
     assert fall_map_tap(det, "backbone.12", (3, 185, 115)) == ("backbone.12", 32, (46, 29))
-    with pytest.raises(ValueError, match=r"train\.fall_map_layer: 'backbone\.99' is not a module"):
+    with pytest.raises(ConfigError, match=r"train\.fall_map_layer: 'backbone\.99' is not a module"):
         fall_map_tap(det, "backbone.99", (3, 185, 115))
-    with pytest.raises(ValueError, match=r"train\.fall_map_layer: 'backbone\.25' outputs \(1, 2\), not a feature"):
+    with pytest.raises(ConfigError, match=r"train\.fall_map_layer: 'backbone\.25' outputs \(1, 2\), not a feature"):
         fall_map_tap(det, "backbone.25", (3, 185, 115))
     assert det.training  # the probe left the mode as it was
+    # the probe is made where the model is (a model on CUDA would fail a CPU probe; meta stands in for it)
+    assert fall_map_tap(build_model("thermalsynth_torch.models:small_cnn", 2, 3).to("meta"), "auto",
+                        (3, 185, 115)) == ("backbone.19", 48, (23, 14))
     name, _, (h, w) = fall_map_tap(build_model("resnet18", 2, 3), "auto", (3, 185, 115))
     assert name.startswith("backbone.layer2") and (h, w) == (24, 15)
 
@@ -99,6 +102,9 @@ def test_head_reads_the_features_of_each_forward_pass():
     hook.remove()
     assert logits.shape == (4, 2) and maps.shape == (4, 1, *head.size)
     torch.testing.assert_close(maps, head.conv(feats["f"]))
+    with torch.no_grad():
+        det(x[:2])
+    assert head().shape[0] == 4  # a pass without gradients (validation, scoring) keeps no features
     head.remove()
     det(x[:1])
     assert head().shape[0] == 4  # removed: the model's passes no longer reach the head
@@ -174,11 +180,40 @@ def test_training_with_the_fall_map_resumes_exactly_and_saves_the_detector_alone
     off = debug_record(tmp_path / "dbg_off")["train"]
     assert [s["indices"] for s in off] == [s["indices"] for s in full]
     assert torch.load(tmp_path / "off" / "last.pt", weights_only=True)["fall_map_head"] is None
-    # a resume that switches the head on or off is refused, naming the field
+    # a resume that switches the head on or off, or moves it to another layer, is refused, naming the field
     capsys.readouterr()
     assert T.main(["--resume", str(tmp_path / "part" / "last.pt"), "train.fall_map_weight=0",
                    f"train.out_dir={tmp_path / 'bad'}"]) == 2
     assert "train.fall_map_weight" in capsys.readouterr().err
+    assert T.main(["--resume", str(tmp_path / "part" / "last.pt"), "train.fall_map_layer=backbone.2",
+                   f"train.out_dir={tmp_path / 'bad'}"]) == 2
+    err = capsys.readouterr().err
+    assert "train.fall_map_layer" in err and "'backbone.8'" in err and "Traceback" not in err
+
+
+def test_resuming_a_checkpoint_from_before_the_fall_map_warns_of_nothing(tmp_path, capsys):
+    ck = checkpoint_dict("last", tiny_net(2, 3), "test_train.tiny_net", 2, 3, load_config())
+    for key in ("fall_map_weight", "fall_map_layer", "fall_map_pos_weight"):
+        del ck["config"]["train"][key]  # a checkpoint written before the keys existed
+    torch.save(ck, tmp_path / "last.pt")
+    cfg, _ = T.resolve_config(T.parse_args(["--resume", str(tmp_path / "last.pt")]))
+    assert cfg.train.fall_map_weight == 0.0 and "fall_map" not in capsys.readouterr().err
+    T.resolve_config(T.parse_args(["--resume", str(tmp_path / "last.pt"), "train.fall_map_pos_weight=3"]))
+    assert "train.fall_map_pos_weight changed" in capsys.readouterr().err  # a key set away from its default is
+
+
+def test_replay_store_takes_targets_for_every_batch_or_none():
+    x = torch.zeros((4, 3, 2, 2), dtype=torch.uint8)
+    y, idx = torch.zeros(4, dtype=torch.int64), torch.arange(4)
+    store = ReplayStore(16, torch.Generator().manual_seed(0))
+    store.add(x, y, idx)
+    with pytest.raises(RuntimeError, match="every batch or none"):
+        store.add(x, y, idx, torch.ones((4, 1, 2, 2)))
+    store = ReplayStore(16, torch.Generator().manual_seed(0))
+    store.add(x, y, idx, torch.ones((4, 1, 2, 2)))
+    with pytest.raises(RuntimeError, match="every batch or none"):
+        store.add(x, y, idx)
+    assert store.batch(4)[3].shape == (4, 1, 2, 2) and bool((store.batch(4)[3] == 1).all())
 
 
 def test_a_fall_map_layer_that_is_not_there_stops_the_run_before_training(tmp_path, capsys):
@@ -189,6 +224,15 @@ def test_a_fall_map_layer_that_is_not_there_stops_the_run_before_training(tmp_pa
 
 def test_training_with_the_fall_map_under_passes_auto(tmp_path, monkeypatch):
     # passes: auto keeps each fresh batch's targets in the replay store beside its clips
+    import thermalsynth_torch.trainer as trainer_module
+    seen = []
+    real_loss = trainer_module.fall_map_loss
+
+    def loss(logits, targets, pos_weight):
+        seen.append(targets.detach().clone())
+        return real_loss(logits, targets, pos_weight)
+
+    monkeypatch.setattr(trainer_module, "fall_map_loss", loss)
     monkeypatch.setenv(DEBUG_ENV, str(tmp_path / "dbg"))
     assert T.main(tiny(tmp_path / "auto", "dataset.epoch_size=32", "train.epochs=1", "train.num_workers=1",
                        "train.passes=auto", "train.replays_per_fresh=2", "train.fall_map_weight=1.0",
@@ -196,5 +240,14 @@ def test_training_with_the_fall_map_under_passes_auto(tmp_path, monkeypatch):
     steps = debug_record(tmp_path / "dbg")["train"]
     # fresh, 2 replayed (from the store, with their targets), fresh: the epoch ends with its last fresh batch
     assert [s["replayed"] for s in steps] == [0, 1, 2, 2] and all(math.isfinite(s["loss"]) for s in steps)
-    head = torch.load(tmp_path / "auto" / "last.pt", weights_only=True)["fall_map_head"]
-    assert head["conv.weight"].shape == (1, 16, 1, 1)  # tiny_net's second block: 16 channels
+    ck = torch.load(tmp_path / "auto" / "last.pt", weights_only=True)
+    assert ck["fall_map_head"]["conv.weight"].shape == (1, 16, 1, 1)  # tiny_net's second block: 16 channels
+    assert ck["fall_map_layer"] == "backbone.5"
+    # every step's targets, the replayed ones too, are the maps of that step's samples on the head's grid
+    ds = ThermalSynthDataset(load_config(tmp_path / "auto" / "config.yaml"), split="train", return_fall_map=True)
+    maps = {i: ds.sample(i)[2] for s in steps for i in s["indices"]}
+    assert len(seen) == len(steps)
+    for s, got in zip(steps, seen, strict=True):
+        want = fall_map_targets(torch.stack([maps[i] for i in s["indices"]]), tuple(got.shape[-2:]))
+        assert torch.equal(got, want)
+    assert any(m.any() for m in maps.values())  # falls among them: the check saw person cells

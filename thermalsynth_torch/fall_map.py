@@ -71,8 +71,9 @@ def fall_map_loss(logits: Tensor, targets: Tensor, pos_weight: float) -> Tensor:
         raise ValueError(f"fall_map_loss: logits {tuple(logits.shape)} and targets {tuple(targets.shape)} differ")
     if not pos_weight > 0:
         raise ValueError(f"fall_map_loss: pos_weight must be > 0, got {pos_weight}")
+    # new_full fills on the logits' device: no host-to-device copy (and wait) every step
     return F.binary_cross_entropy_with_logits(logits.float(), targets.float(),
-                                              pos_weight=torch.tensor(float(pos_weight), device=logits.device))
+                                              pos_weight=logits.new_full((), float(pos_weight), dtype=torch.float32))
 
 
 def _leaf_outputs(model: nn.Module, x: Tensor) -> list[tuple[str, Tensor]]:
@@ -106,8 +107,11 @@ def fall_map_tap(model: nn.Module, layer: str, input_shape: tuple[int, int, int]
     a feature map."""
     was_training = model.training
     model.eval()  # no batch-norm statistics move in the probe
+    p = next(model.parameters(), None)
+    probe = torch.zeros((1, *input_shape), device=None if p is None else p.device,
+                        dtype=None if p is None else p.dtype)
     try:
-        outs = _leaf_outputs(model, torch.zeros((1, *input_shape)))
+        outs = _leaf_outputs(model, probe)
         if layer != AUTO_LAYER:
             mods = dict(model.named_modules())
             if layer not in mods or not layer:
@@ -117,7 +121,7 @@ def fall_map_tap(model: nn.Module, layer: str, input_shape: tuple[int, int, int]
             h = mods[layer].register_forward_hook(lambda _m, _i, out: got.__setitem__("out", out))
             try:
                 with torch.no_grad():
-                    model(torch.zeros((1, *input_shape)))
+                    model(probe)
             finally:
                 h.remove()
             out = got.get("out")
@@ -139,8 +143,13 @@ def fall_map_tap(model: nn.Module, layer: str, input_shape: tuple[int, int, int]
 
 class FallMapHead(nn.Module):
     """A 1x1 convolution on the output of module ``layer`` of ``model``
-    (read by a forward hook at each forward pass of the model): the fall
-    map's logits ``(B, 1, h, w)`` of the last pass (:meth:`forward`)."""
+    (read by a forward hook at each forward pass of the model that records
+    gradients: a training pass, not validation or scoring): the fall map's
+    logits ``(B, 1, h, w)`` of the last such pass (:meth:`forward`).
+
+    The hook stays on ``model`` until :meth:`remove`: a ``copy.deepcopy`` of
+    the model (an EMA copy) carries it too, and its passes would overwrite
+    the features; remove the hook, or copy before the head is made."""
 
     def __init__(self, model: nn.Module, layer: str, input_shape: tuple[int, int, int]) -> None:
         super().__init__()
@@ -149,8 +158,11 @@ class FallMapHead(nn.Module):
         self._features: Tensor | None = None
         # The hook holds a plain function, not the head: the model does not own its training head.
         store = self.__dict__
-        self._hook = dict(model.named_modules())[self.layer].register_forward_hook(
-            lambda _m, _i, out: store.__setitem__("_features", out))
+
+        def keep(_m, _i, out):
+            if torch.is_grad_enabled():  # validation and scoring passes keep no activations alive
+                store["_features"] = out
+        self._hook = dict(model.named_modules())[self.layer].register_forward_hook(keep)
 
     def forward(self) -> Tensor:
         if self._features is None:

@@ -83,7 +83,9 @@ def resolve_config(args: argparse.Namespace) -> tuple[Config, dict | None]:
         for flat in (old, new):
             if "train.model" in flat:
                 flat["train.model"] = canonical_model_name(flat["train.model"])
-        for key in sorted(k for k in new if old.get(k) != new[k]):
+        # A key the checkpoint predates, at its built-in default, is what the old run did: no change.
+        defaults = flat_keys(load_config(None).to_dict())
+        for key in sorted(k for k in new if old.get(k) != new[k] and (k in old or new[k] != defaults.get(k))):
             if key.startswith(RESUME_FIXED_KEYS):
                 raise SetupError(f"{key}: {old.get(key)!r} in the checkpoint, {new[key]!r} now; resume needs the "
                                  "same value")

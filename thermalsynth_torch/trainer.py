@@ -236,10 +236,10 @@ class ReplayStore:
             raise RuntimeError(f"replay store: {self.n} + {b} clips exceed its capacity of {self.capacity}")
         if self.x is None:
             self.x = torch.empty((self.capacity, *x.shape[1:]), dtype=torch.uint8)
+        if self.n > 0 and (target is None) != (self.target is None):
+            raise RuntimeError("replay store: every batch or none must come with fall-map targets")
         if target is not None and self.target is None:
             self.target = torch.zeros((self.capacity, *target.shape[1:]), dtype=torch.bool)
-        if (target is None) != (self.target is None):
-            raise RuntimeError("replay store: every batch or none must come with fall-map targets")
         self.x[self.n:self.n + b] = x
         self.y[self.n:self.n + b] = y
         self.idx[self.n:self.n + b] = idx
@@ -593,6 +593,10 @@ class Trainer:
                 raise SetupError("--resume: the checkpoint was trained without the fall-map head "
                                  f"(train.fall_map_weight 0); this run has train.fall_map_weight="
                                  f"{tc.fall_map_weight}: resume with the checkpoint's own setting")
+            if ck.get("fall_map_layer") != self.fall_map_head.layer:
+                raise SetupError(f"--resume: the checkpoint's fall-map head reads {ck.get('fall_map_layer')!r}, "
+                                 f"this run's train.fall_map_layer gives {self.fall_map_head.layer!r}: resume with "
+                                 "the checkpoint's own setting")
             self.fall_map_head.load_state_dict(ck["fall_map_head"])
         elif ck.get("fall_map_head") is not None:
             raise SetupError("--resume: the checkpoint was trained with the fall-map head (train.fall_map_weight "
@@ -626,6 +630,7 @@ class Trainer:
         if kind == "last":
             fields.update({"optimizer": self.opt.state_dict(),
                            "fall_map_head": None if self.fall_map_head is None else self.fall_map_head.state_dict(),
+                           "fall_map_layer": None if self.fall_map_head is None else self.fall_map_head.layer,
                            "scaler": self.scaler.state_dict() if self.scaler.is_enabled() else None,
                            "position": dataclasses.asdict(self.pos)})
         return checkpoint_dict(kind, self.model.backbone, self.tc.model, self.tc.num_classes,
