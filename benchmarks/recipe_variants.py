@@ -292,7 +292,8 @@ def train_and_score(name: str, seed: int, cfg: Config, sets: dict) -> list[dict]
                 per_clip = per_clip * (1 - torch.exp(-per_clip)) ** spec["focal_gamma"]
             loss = per_clip.mean() if weights is None else (per_clip * weights).sum() / weights.sum()
             if head is not None:
-                loss = loss + spec["fall_map_weight"] * fall_map_loss(maps, targets[idx].float(), 10.0)
+                loss = loss + spec["fall_map_weight"] * fall_map_loss(maps, targets[idx].float(),
+                                                                      tc.fall_map_pos_weight)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

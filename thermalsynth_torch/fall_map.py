@@ -76,18 +76,19 @@ def fall_map_loss(logits: Tensor, targets: Tensor, pos_weight: float) -> Tensor:
                                               pos_weight=logits.new_full((), float(pos_weight), dtype=torch.float32))
 
 
-def _leaf_outputs(model: nn.Module, x: Tensor) -> list[tuple[str, Tensor]]:
-    """``(name, output)`` of every module without children, in the order of
-    their (last) calls in one forward pass of ``x``."""
+def _module_outputs(model: nn.Module, x: Tensor, names: list[str]) -> list[tuple[str, Tensor]]:
+    """``(name, output)`` of the modules ``names`` of ``model`` in one
+    forward pass of ``x`` (no gradients), in the order of their last calls;
+    a module whose output is not a tensor is left out."""
+    mods = dict(model.named_modules())
     seen: dict[str, Tensor] = {}
     hooks = []
-    for name, mod in model.named_modules():
-        if name and not any(True for _ in mod.children()):
-            def keep(_m, _i, out, name=name):
-                if isinstance(out, Tensor):
-                    seen.pop(name, None)  # a module called twice (a shared ReLU) counts at its last call
-                    seen[name] = out
-            hooks.append(mod.register_forward_hook(keep))
+    for name in names:
+        def keep(_m, _i, out, name=name):
+            if isinstance(out, Tensor):
+                seen.pop(name, None)  # a module called twice (a shared ReLU) counts at its last call
+                seen[name] = out
+        hooks.append(mods[name].register_forward_hook(keep))
     try:
         with torch.no_grad():
             model(x)
@@ -101,44 +102,37 @@ def fall_map_tap(model: nn.Module, layer: str, input_shape: tuple[int, int, int]
     """The module the fall map reads: ``(name, channels, (h, w))`` of its
     output for clips of ``input_shape`` ``(T, H, W)``. ``layer``: a module's
     name in ``model`` (``dict(model.named_modules())``) or ``"auto"`` (the
-    last module to output ``(B, C, h, w)`` with ``h >= H // 8`` and
-    ``w >= W // 8``). Raises :class:`~thermalsynth_torch.config.ConfigError`
-    naming ``train.fall_map_layer`` where there is none or its output is not
-    a feature map."""
+    last module without children to output ``(B, C, h, w)`` with
+    ``h >= H // 8`` and ``w >= W // 8``). One probe pass of the model.
+    Raises :class:`~thermalsynth_torch.config.ConfigError` naming
+    ``train.fall_map_layer`` where there is none or its output is not a
+    feature map."""
+    leaves = [n for n, m in model.named_modules() if n and not any(True for _ in m.children())]
+    if layer != AUTO_LAYER and (not layer or layer not in dict(model.named_modules())):
+        raise ConfigError(f"train.fall_map_layer: {layer!r} is not a module of the model; some are: "
+                          f"{', '.join(leaves[-8:])}")
     was_training = model.training
     model.eval()  # no batch-norm statistics move in the probe
     p = next(model.parameters(), None)
     probe = torch.zeros((1, *input_shape), device=None if p is None else p.device,
                         dtype=None if p is None else p.dtype)
     try:
-        outs = _leaf_outputs(model, probe)
-        if layer != AUTO_LAYER:
-            mods = dict(model.named_modules())
-            if layer not in mods or not layer:
-                raise ConfigError(f"train.fall_map_layer: {layer!r} is not a module of the model; some are: "
-                                 f"{', '.join(n for n, _ in outs[-8:])}")
-            got: dict[str, Tensor] = {}
-            h = mods[layer].register_forward_hook(lambda _m, _i, out: got.__setitem__("out", out))
-            try:
-                with torch.no_grad():
-                    model(probe)
-            finally:
-                h.remove()
-            out = got.get("out")
-            if not isinstance(out, Tensor) or out.ndim != 4:
-                raise ConfigError(f"train.fall_map_layer: {layer!r} outputs "
-                                 f"{None if out is None else tuple(getattr(out, 'shape', ()))}, not a feature map "
-                                 "(B, C, h, w)")
-            return layer, int(out.shape[1]), (int(out.shape[2]), int(out.shape[3]))
-        hh, ww = input_shape[1] // TAP_FRACTION, input_shape[2] // TAP_FRACTION
-        fine = [(n, o) for n, o in outs if o.ndim == 4 and o.shape[2] >= hh and o.shape[3] >= ww]
-        if not fine:
-            raise ConfigError(f"train.fall_map_layer: auto found no module with a feature map of at least "
-                             f"{hh}x{ww}; name one")
-        name, out = fine[-1]
-        return name, int(out.shape[1]), (int(out.shape[2]), int(out.shape[3]))
+        outs = _module_outputs(model, probe, leaves if layer == AUTO_LAYER else [layer])
     finally:
         model.train(was_training)
+    if layer != AUTO_LAYER:
+        out = outs[0][1] if outs else None
+        if out is None or out.ndim != 4:
+            raise ConfigError(f"train.fall_map_layer: {layer!r} outputs "
+                              f"{None if out is None else tuple(out.shape)}, not a feature map (B, C, h, w)")
+        return layer, int(out.shape[1]), (int(out.shape[2]), int(out.shape[3]))
+    hh, ww = input_shape[1] // TAP_FRACTION, input_shape[2] // TAP_FRACTION
+    fine = [(n, o) for n, o in outs if o.ndim == 4 and o.shape[2] >= hh and o.shape[3] >= ww]
+    if not fine:
+        raise ConfigError(f"train.fall_map_layer: auto found no module with a feature map of at least "
+                          f"{hh}x{ww}; name one")
+    name, out = fine[-1]
+    return name, int(out.shape[1]), (int(out.shape[2]), int(out.shape[3]))
 
 
 class FallMapHead(nn.Module):

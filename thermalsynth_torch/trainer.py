@@ -921,15 +921,11 @@ class Trainer:
         x = prepare(x, self.tc.channels_last)
         y = y.to(d.device, non_blocking=True)
         with autocast(d.device, self.amp):
-            if self.fall_map_head is None:
-                logits = self.net(x)
-                loss = nn.functional.cross_entropy(logits.float(), y)
-                total = loss
-            else:
-                logits, map_logits = self.net(x)
-                loss = nn.functional.cross_entropy(logits.float(), y)
-                total = loss + self.tc.fall_map_weight * fall_map_loss(
-                    map_logits, fall_map_target.to(d.device, non_blocking=True), self.tc.fall_map_pos_weight)
+            out = self.net(x)
+            logits, map_logits = out if self.fall_map_head is not None else (out, None)
+            loss = nn.functional.cross_entropy(logits.float(), y)
+            total = loss if map_logits is None else loss + self.tc.fall_map_weight * fall_map_loss(
+                map_logits, fall_map_target.to(d.device, non_blocking=True), self.tc.fall_map_pos_weight)
         self.opt.zero_grad(set_to_none=True)
         self.scaler.scale(total).backward()
         self.scaler.step(self.opt)
