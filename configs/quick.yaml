@@ -1,7 +1,6 @@
-# Quick CPU run: 19.5 minutes on an idle 2-core AMD EPYC with AVX-512 (2026-12-23,
-# before the fall map, whose head is one 1x1 convolution: this stop's runs with it
-# shared the machine with the test suite or a benchmark and took 26-35 minutes;
-# 15.7 for the recipe before it, 10,000 fresh clips an epoch with 4 replays; that
+# Quick CPU run: 20.9 minutes on an idle 2-core AMD EPYC with AVX-512 (2026-12-24,
+# a new user's fresh clone; 19.5 before the fall map, whose head is one 1x1
+# convolution; 15.7 for the recipe before that, 10,000 fresh clips an epoch with 4 replays; that
 # recipe took 34-42 minutes on the AVX2 machines of earlier sessions), clip
 # generation and scoring included: at the end the last epoch's model
 # (train.test_checkpoint: last) is scored on 2,000 clips of the synthetic test
