@@ -45,6 +45,17 @@ Variants (``--variants``):
   (``train.fall_map_weight`` 1 or 3, :mod:`thermalsynth_torch.fall_map`: a
   1x1 conv on the detector's features at 1/8 of the input predicts where the
   falling person's pixels are), the steps the same;
+* ``fall_map10``: ``train.fall_map_weight`` 10; ``fall_map3_pw30`` /
+  ``fall_map3_pw100`` / ``fall_map10_pw30``: weight 3 or 10 with
+  ``train.fall_map_pos_weight`` 30 or 100;
+* ``fall_map_quarter``: the fall map read at 1/4 of the input (``small_cnn``'s
+  ``backbone.12``, 32 channels) instead of 1/8; ``fall_map_last`` /
+  ``fall_map3_last``: read at 1/16 (``backbone.23``, the 64 channels the
+  classifier's global pooling reads), weight 1 or 3; ``fall_map_pw3`` /
+  ``fall_map_pw30`` / ``fall_map_pw100``: ``train.fall_map_pos_weight`` 3, 30 or 100 instead of the
+  config's; ``fall_map_lr6`` / ``fall_map_lr15``: the fall map with
+  ``train.lr`` 0.006 or 0.0015; ``fall_map_width12``: the fall map on
+  ``small_cnn`` at width 12;
 * ``focal``: the focal loss (gamma 2: each clip's cross-entropy times
   (1 - p_true)^2) instead of the cross-entropy, the steps the same;
 * ``data_half`` / ``data_quarter``: the first 1/2 or 1/4 of the training clips
@@ -114,6 +125,19 @@ VARIANTS: dict[str, dict] = {
     "focal": {"focal_gamma": 2.0},
     "fall_map": {"fall_map_weight": 1.0},
     "fall_map3": {"fall_map_weight": 3.0},
+    "fall_map_quarter": {"fall_map_weight": 1.0, "fall_map_layer": "backbone.12"},
+    "fall_map_last": {"fall_map_weight": 1.0, "fall_map_layer": "backbone.23"},
+    "fall_map3_last": {"fall_map_weight": 3.0, "fall_map_layer": "backbone.23"},
+    "fall_map_pw3": {"fall_map_weight": 1.0, "fall_map_pos_weight": 3.0},
+    "fall_map_pw30": {"fall_map_weight": 1.0, "fall_map_pos_weight": 30.0},
+    "fall_map10": {"fall_map_weight": 10.0},
+    "fall_map3_pw30": {"fall_map_weight": 3.0, "fall_map_pos_weight": 30.0},
+    "fall_map3_pw100": {"fall_map_weight": 3.0, "fall_map_pos_weight": 100.0},
+    "fall_map10_pw30": {"fall_map_weight": 10.0, "fall_map_pos_weight": 30.0},
+    "fall_map_pw100": {"fall_map_weight": 1.0, "fall_map_pos_weight": 100.0},
+    "fall_map_lr6": {"fall_map_weight": 1.0, "lr": 0.006},
+    "fall_map_lr15": {"fall_map_weight": 1.0, "lr": 0.0015},
+    "fall_map_width12": {"fall_map_weight": 1.0, "model": lambda: small_cnn(2, 3, width=12)},
     "replays4": {"replays": 4},
     "data_half": {"data_share": 2},
     "data_quarter": {"data_share": 4},
@@ -228,8 +252,9 @@ def augment(x: torch.Tensor, kinds: tuple[str, ...], gen: torch.Generator) -> to
 def train_and_score(name: str, seed: int, cfg: Config, sets: dict) -> list[dict]:
     spec = VARIANTS[name]
     tc = cfg.train
-    if "weight_decay" in spec:
-        tc = dataclasses.replace(tc, weight_decay=spec["weight_decay"])
+    for key in ("weight_decay", "lr", "fall_map_pos_weight"):
+        if key in spec:
+            tc = dataclasses.replace(tc, **{key: spec[key]})
     replays = spec.get("replays", tc.replays_per_fresh if tc.replays_per_fresh is not None else 4)
     share = spec.get("data_share", 1)
     torch.manual_seed(seed)
@@ -240,7 +265,7 @@ def train_and_score(name: str, seed: int, cfg: Config, sets: dict) -> list[dict]
     head = None
     trained: nn.Module = model
     if "fall_map_weight" in spec:
-        head = FallMapHead(model, "auto", tuple(sets["train"][0].shape[1:]))
+        head = FallMapHead(model, spec.get("fall_map_layer", "auto"), tuple(sets["train"][0].shape[1:]))
         trained = WithFallMap(model, head)
     opt = make_optimizer(trained, tc)
     averages = {f"ema{d:g}": AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(d), use_buffers=True)

@@ -63,6 +63,7 @@ train:
   lr_schedule: onecycle
   weight_decay: 0.0001
   fall_map_weight: 1.0     # the auxiliary fall-map loss (thermalsynth_torch.fall_map; README, "The fall map"): training only
+  fall_map_pos_weight: 30  # the person's cells against the rest (10 before): +0.6 points on validation over four seeds (README, "The fall map")
   batch_size: 32
   epochs: 2
   passes: auto
@@ -74,6 +75,8 @@ train:
   num_workers: 2
   device: auto
   amp: false
+  channels_last: true      # 0.67-0.72x the time of this model's step on a CPU (benchmarks/train_step.py)
+  torch_threads: auto      # the step gets the cores the two workers leave: 1 here (2 before: 2.5x slower beside the workers)
   out_dir: runs/quick
   log_every: 10
 dataset:

@@ -415,7 +415,16 @@ class TrainConfig:
     num_workers: int = _f(2, ge=0, le=256, doc="DataLoader workers per process")
     device: str = _f("auto", doc="auto, cpu, cuda or cuda:N")
     amp: bool = _f(False, doc="mixed precision: float16 autocast with loss scaling on CUDA, bfloat16 autocast on CPU")
-    channels_last: bool = _f(False, doc="channels_last memory format")
+    channels_last: bool = _f(False, doc="channels_last memory format of the model and its input (on a CPU 0.67-0.72x "
+                                        "the time of small_cnn's training step, 0.83-0.94x ResNet-18's and AlexNet's: "
+                                        "benchmarks/train_step.py); torch's CPU batch norm then computes its batch "
+                                        "variance less exactly (README, 'What is approximate')")
+    torch_threads: int | str = _f("auto", ge=1, le=4096, or_auto=True,
+                                  doc="intra-op threads of the training process (its steps, validation and "
+                                      "scoring; the DataLoader workers have one each); auto: on a CPU device "
+                                      "the cores this process may use (divided among the ranks of one node) "
+                                      "less train.num_workers, at least 1, so the step does not fight the "
+                                      "workers for the cores; on CUDA torch's default")
     out_dir: str = _f("runs/default", doc="checkpoints, logs and the resolved config")
     log_every: int = _f(20, ge=1, doc="steps between progress-bar updates of loss and accuracy")
 

@@ -123,6 +123,29 @@ def torch_threads(n: int) -> Iterator[None]:
         torch.set_num_threads(before)
 
 
+def training_threads(tc, device: torch.device, cores: int | None = None, local_world: int | None = None) -> int | None:
+    """Intra-op threads for the training process (``train.torch_threads``);
+    None: leave torch's default (``auto`` on CUDA).
+
+    ``auto`` on a CPU: the cores this process may use (``cores``, by default
+    its CPU affinity), shared among the ``local_world`` ranks of the node
+    (``LOCAL_WORLD_SIZE`` under torchrun), less ``train.num_workers``, at
+    least 1. Each worker runs one thread, and a step whose threads outnumber
+    the free cores waits on OpenMP barriers while the workers hold them: with
+    two workers on two cores the small CNN's step took 2.5x as long with two
+    threads as with one (``benchmarks/train_step.py`` under that load).
+    """
+    if tc.torch_threads != "auto":
+        return int(tc.torch_threads)
+    if device.type != "cpu":
+        return None
+    if cores is None:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    if local_world is None:
+        local_world = int(os.environ.get("LOCAL_WORLD_SIZE", "1"))
+    return max(1, cores // max(local_world, 1) - tc.num_workers)
+
+
 def make_loader(stream: ClipStream, cfg: Config, device: torch.device) -> DataLoader:
     """A DataLoader over ``stream`` with ``train.num_workers`` workers.
 
@@ -534,6 +557,9 @@ class Trainer:
         tc = cfg.train
         self.cfg, self.d, self.tc = cfg, d, tc
         self.out = Path(tc.out_dir)
+        threads = training_threads(tc, d.device)
+        if threads is not None:
+            torch.set_num_threads(threads)
         self.amp = tc.amp and d.device.type in AMP_DTYPES
         self.model = model.to(d.device)
         if tc.channels_last:
@@ -661,7 +687,7 @@ class Trainer:
                    f"fresh one)")
         steps = f"{self.steps} fresh steps of {tc.batch_size} per rank each, with {replays}" if self.auto \
             else f"{self.steps} steps of {tc.batch_size} per rank each"
-        self.log.say(f"training {tc.model} on {d.device} x{d.world}: epochs {self.pos.epoch}..{tc.epochs - 1}, "
+        self.log.say(f"training {tc.model} on {d.device} x{d.world} ({torch.get_num_threads()} intra-op thread{'s' * (torch.get_num_threads() > 1)}): epochs {self.pos.epoch}..{tc.epochs - 1}, "
                      f"{steps}; validation {tc.val_size} samples "
                      f"({'in memory' if self.val.in_memory else 'regenerated each time'}, "
                      f"{self.val.nbytes / 2**20:.0f} MiB per rank)")
