@@ -55,7 +55,8 @@ Variants (``--variants``):
   ``fall_map_pw30`` / ``fall_map_pw100``: ``train.fall_map_pos_weight`` 3, 30 or 100 instead of the
   config's; ``fall_map_lr6`` / ``fall_map_lr15``: the fall map with
   ``train.lr`` 0.006 or 0.0015; ``fall_map_width12``: the fall map on
-  ``small_cnn`` at width 12;
+  ``small_cnn`` at width 12; ``fall_map_pw30_r4``: pos weight 30 with 4
+  replayed batches after each fresh one instead of the config's;
 * ``focal``: the focal loss (gamma 2: each clip's cross-entropy times
   (1 - p_true)^2) instead of the cross-entropy, the steps the same;
 * ``data_half`` / ``data_quarter``: the first 1/2 or 1/4 of the training clips
@@ -134,6 +135,7 @@ VARIANTS: dict[str, dict] = {
     "fall_map3_pw30": {"fall_map_weight": 3.0, "fall_map_pos_weight": 30.0},
     "fall_map3_pw100": {"fall_map_weight": 3.0, "fall_map_pos_weight": 100.0},
     "fall_map10_pw30": {"fall_map_weight": 10.0, "fall_map_pos_weight": 30.0},
+    "fall_map_pw30_r4": {"fall_map_weight": 1.0, "fall_map_pos_weight": 30.0, "replays": 4},
     "fall_map_pw100": {"fall_map_weight": 1.0, "fall_map_pos_weight": 100.0},
     "fall_map_lr6": {"fall_map_weight": 1.0, "lr": 0.006},
     "fall_map_lr15": {"fall_map_weight": 1.0, "lr": 0.0015},

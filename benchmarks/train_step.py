@@ -5,7 +5,12 @@ has one, AdamW, batch 32 of 3 x 185 x 115) and optionally AlexNet / ResNet-18.
 Prints a table and writes benchmarks/results/train_step.json.
 
     python benchmarks/train_step.py [--config configs/quick.yaml] [--models small_cnn]
-                                    [--threads 1 2] [--steps 20] [--rounds 5]
+                                    [--threads 1 2] [--steps 20] [--rounds 5] [--load-workers 0 2]
+
+``--load-workers N``: the same rounds again while N processes (one torch
+thread each, like DataLoader workers) make clips of the config's training
+split, as the quick run's two workers do beside its step; each load gets
+its own rows.
 
 Each round times ``--steps`` steps of every (model, threads, format) in
 turn, after warm-up steps, on the same batch: the machine is shared, so the
@@ -20,6 +25,8 @@ from __future__ import annotations
 import argparse
 import copy
 import json
+import multiprocessing as mp
+import os
 import statistics
 import sys
 import time
@@ -30,6 +37,7 @@ from torch import nn
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 from thermalsynth_torch import load_config  # noqa: E402
 from thermalsynth_torch.fall_map import FallMapHead, WithFallMap, fall_map_loss  # noqa: E402
@@ -71,6 +79,28 @@ class Step:
         loss.backward()
         self.opt.step()
         return logits.detach()
+
+
+def make_clips(config: str, worker: int, stop) -> None:
+    """A load: one process making the config's training clips (one torch thread) until ``stop`` is set."""
+    torch.set_num_threads(1)
+    from thermalsynth_torch.dataset import ThermalSynthDataset
+    ds = ThermalSynthDataset(config, split="train", epoch=worker)
+    for _ in ds:
+        if stop.is_set():
+            return
+
+
+def timed_rounds(variants, steps: dict, data: dict, args) -> dict[tuple, list[float]]:
+    times: dict[tuple, list[float]] = {v: [] for v in variants}
+    for _ in range(args.rounds):
+        for v in variants:
+            torch.set_num_threads(v[1])
+            t0 = time.perf_counter()
+            for _ in range(args.steps):
+                steps[v](*data[v])
+            times[v].append((time.perf_counter() - t0) / args.steps)
+    return times
 
 
 def batch(cfg, head: FallMapHead | None, batch_size: int) -> tuple:
@@ -119,38 +149,46 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=20)
     ap.add_argument("--warmup", type=int, default=5)
     ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--load-workers", type=int, nargs="+", default=[0])
+    ap.add_argument("--load-warmup", type=float, default=20.0, help="seconds the load runs before timing")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "train_step.json")
     args = ap.parse_args()
     cfg = load_config(args.config)
     variants = [(m, t, cl) for m in args.models for t in args.threads for cl in (False, True)]
     steps = {v: Step(cfg, MODEL_PATHS[v[0]], v[2]) for v in variants}
     data = {v: batch(cfg, s.head, cfg.train.batch_size) for v, s in steps.items()}
-    times: dict[tuple, list[float]] = {v: [] for v in variants}
     for v in variants:
         torch.set_num_threads(v[1])
         for _ in range(args.warmup):
             steps[v](*data[v])
-    for _ in range(args.rounds):
-        for v in variants:
-            torch.set_num_threads(v[1])
-            t0 = time.perf_counter()
-            for _ in range(args.steps):
-                steps[v](*data[v])
-            times[v].append((time.perf_counter() - t0) / args.steps)
-    torch.set_num_threads(1)
     rows = []
-    print(f"| model | threads | memory format | ms per step (median of {args.rounds}) | samples/s | "
-          "time against contiguous |")
-    print("| --- | ---: | --- | ---: | ---: | ---: |")
-    for m, t, cl in variants:
-        med = statistics.median(times[(m, t, cl)])
-        ref = statistics.median(times[(m, t, False)])
-        row = {"model": m, "threads": t, "channels_last": cl, "ms_per_step": 1000 * med,
-               "samples_per_s": cfg.train.batch_size / med, "time_ratio": med / ref,
-               "rounds_ms": [1000 * s for s in times[(m, t, cl)]]}
-        rows.append(row)
-        print(f"| {m} | {t} | {'channels_last' if cl else 'contiguous'} | {row['ms_per_step']:.1f} | "
-              f"{row['samples_per_s']:.0f} | {row['time_ratio']:.3f} |")
+    print(f"| model | threads | memory format | clip-making processes beside it | ms per step (median of "
+          f"{args.rounds}) | samples/s | time against contiguous |")
+    print("| --- | ---: | --- | ---: | ---: | ---: | ---: |")
+    for load in args.load_workers:
+        stop = mp.get_context("fork").Event()
+        procs = [mp.get_context("fork").Process(target=make_clips, args=(args.config, w, stop), daemon=True)
+                 for w in range(load)]
+        for p in procs:
+            p.start()
+        if load:
+            time.sleep(args.load_warmup)  # the workers past their start (anny, the renderer, the body pool)
+        times = timed_rounds(variants, steps, data, args)
+        stop.set()
+        for p in procs:
+            p.join(timeout=60)
+            if p.is_alive():
+                p.terminate()
+        for m, t, cl in variants:
+            med = statistics.median(times[(m, t, cl)])
+            ref = statistics.median(times[(m, t, False)])
+            row = {"model": m, "threads": t, "channels_last": cl, "load_workers": load, "ms_per_step": 1000 * med,
+                   "samples_per_s": cfg.train.batch_size / med, "time_ratio": med / ref,
+                   "rounds_ms": [1000 * x for x in times[(m, t, cl)]]}
+            rows.append(row)
+            print(f"| {m} | {t} | {'channels_last' if cl else 'contiguous'} | {load} | {row['ms_per_step']:.1f} | "
+                  f"{row['samples_per_s']:.0f} | {row['time_ratio']:.3f} |")
+    torch.set_num_threads(1)
     agree = {m: agreement(cfg, MODEL_PATHS[m]) for m in args.models}
     for m, a in agree.items():
         print(f"{m}: one step from the same weights, contiguous against channels_last: logits differ by at most "

@@ -557,9 +557,6 @@ class Trainer:
         tc = cfg.train
         self.cfg, self.d, self.tc = cfg, d, tc
         self.out = Path(tc.out_dir)
-        threads = training_threads(tc, d.device)
-        if threads is not None:
-            torch.set_num_threads(threads)
         self.amp = tc.amp and d.device.type in AMP_DTYPES
         self.model = model.to(d.device)
         if tc.channels_last:
@@ -679,7 +676,13 @@ class Trainer:
     # ------------------------------------------------------------------ loop
 
     def run(self) -> int:
-        """Train to ``train.epochs``, then test the model of ``train.test_checkpoint``. Returns the exit code."""
+        """Train to ``train.epochs``, then test the model of ``train.test_checkpoint``, with
+        ``train.torch_threads`` intra-op threads (restored after). Returns the exit code."""
+        threads = training_threads(self.tc, self.d.device)
+        with contextlib.nullcontext() if threads is None else torch_threads(threads):
+            return self._run()
+
+    def _run(self) -> int:
         d, tc = self.d, self.tc
         replays = (f"{tc.replays_per_fresh} replayed steps after each (passes: auto, replays_per_fresh)"
                    if tc.replays_per_fresh is not None else
@@ -687,7 +690,9 @@ class Trainer:
                    f"fresh one)")
         steps = f"{self.steps} fresh steps of {tc.batch_size} per rank each, with {replays}" if self.auto \
             else f"{self.steps} steps of {tc.batch_size} per rank each"
-        self.log.say(f"training {tc.model} on {d.device} x{d.world} ({torch.get_num_threads()} intra-op thread{'s' * (torch.get_num_threads() > 1)}): epochs {self.pos.epoch}..{tc.epochs - 1}, "
+        threads = torch.get_num_threads()
+        self.log.say(f"training {tc.model} on {d.device} x{d.world} ({threads} intra-op thread{'s' * (threads > 1)}): "
+                     f"epochs {self.pos.epoch}..{tc.epochs - 1}, "
                      f"{steps}; validation {tc.val_size} samples "
                      f"({'in memory' if self.val.in_memory else 'regenerated each time'}, "
                      f"{self.val.nbytes / 2**20:.0f} MiB per rank)")
