@@ -1,5 +1,5 @@
-# Quick CPU run: 17.9 minutes on an idle 2-core AMD EPYC with AVX-512 with 2
-# replays (2026-12-24, this stop's channels_last and one training thread; 20.9
+# Quick CPU run: 17.9 minutes on an idle 2-core AMD EPYC with AVX-512
+# (2026-12-24, this stop's channels_last and one training thread; 20.9
 # before them, with the fall map's head; 19.5 before the fall map; 15.7 for the
 # recipe before that, 10,000 fresh clips an epoch with 4 replays; that recipe
 # took 34-42 minutes on the AVX2 machines of earlier sessions), clip
@@ -18,14 +18,16 @@
 # where that folder does not exist). What differs from the paper's protocol:
 # * the clip generator limits training, so each epoch's 15,000 fresh clips are
 #   trained on as they arrive and kept in memory (960 MB of uint8 clips), and
-#   after each fresh batch the step trains on 4 batches replayed from that
-#   store (train.passes: auto, train.replays_per_fresh: 4): while they train,
-#   the workers make the next fresh batch. Since the step has the core the
-#   workers leave, in channels_last (this stop), it waits for the generator
-#   64 % of the time with 2 replays, so 4 cost no wall time; over four seeds
-#   of benchmarks/recipe_variants.py they scored 92.45 / 91.6 % on the real
-#   composites (still / shaken) against 91.7 / 90.4 % with 2 (README, "The
-#   fall map"). Before that, 1.5x the fresh clips with 2
+#   after each fresh batch the step trains on 2 batches replayed from that
+#   store (train.passes: auto, train.replays_per_fresh: 2): while they train,
+#   the workers make the next fresh batch. With the step in channels_last on
+#   the core the workers leave (this stop) it waits for the generator 64 % of
+#   the time, yet 4 replays took the run from 17.9 to 25.0 min (the workers
+#   lost the core the step took) for 90.80 against 90.35 % synthetic and
+#   93.4 / 93.6 against 93.1 / 92.5 % on the real composites, one seed each;
+#   over four seeds of benchmarks/recipe_variants.py they scored 92.45 / 91.6 %
+#   (still / shaken) against 91.7 / 90.4 % with 2 (README, "The fall map"):
+#   4 is the more accurate choice where the time is there. Before that, 1.5x the fresh clips with 2
 #   replays instead of 4 (0.9x the steps, 1.24x the run time) scored, over
 #   two seeds, 89.85 / 88.5 against 87.9 / 88.6 % on the synthetic test split,
 #   92.2 / 91.1 against 91.7 / 91.6 % (still) and 92.2 / 90.7 against 91.6 /
@@ -73,7 +75,7 @@ train:
   batch_size: 32
   epochs: 2
   passes: auto
-  replays_per_fresh: 4     # 2 the last stop, 4 with 10,000 fresh clips before it; timed replays gave 4.0-4.9 on the 2-core development CPU
+  replays_per_fresh: 2     # 4: +0.3-1.1 points on the real composites, 1.4x the run time (above); timed replays gave 4.0-4.9 on the 2-core development CPU
   val_size: 512
   test_size: 2000
   test_checkpoint: last   # the end of the onecycle schedule: 512 validation clips (+-1.1 points) could not tell the
@@ -86,7 +88,7 @@ train:
   out_dir: runs/quick
   log_every: 10
 dataset:
-  epoch_size: 15000        # fresh clips per epoch: 469 fresh steps of 32, each followed by 4 replayed ones
+  epoch_size: 15000        # fresh clips per epoch: 469 fresh steps of 32, each followed by 2 replayed ones
   max_resample: 200        # the contrast rule below redraws faint falls too: about 10 tries per after-entry fall
   min_visible_contrast: 16 # a fall must stand out of the water texture (README, "What a fall label means")
   after_entry_windows: 4   # other frame windows of an invisible after-entry fall first: samples of the same distribution, 0.72x the time per after-entry fall
