@@ -153,7 +153,7 @@ train:
   num_workers: 2
   device: auto
   amp: false
-  channels_last: false      # true: 0.67-0.72x the small CNN's CPU step, 0.83-0.94x ResNet-18's (benchmarks/train_step.py)
+  channels_last: false      # true: 0.52-0.72x the small CNN's CPU step, 0.77-0.87x ResNet-18's (benchmarks/train_step.py)
   torch_threads: auto       # the training process's threads: on a CPU the cores less num_workers, at least 1
   out_dir: runs/default
   log_every: 20

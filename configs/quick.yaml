@@ -83,8 +83,8 @@ train:
   num_workers: 2
   device: auto
   amp: false
-  channels_last: true      # 0.67-0.72x the time of this model's step on a CPU (benchmarks/train_step.py)
-  torch_threads: auto      # the step gets the cores the two workers leave: 1 here (2 before: 2.5x slower beside the workers)
+  channels_last: true      # 0.52-0.72x the time of this model's step on a CPU, 0.65x beside the two workers (benchmarks/train_step.py)
+  torch_threads: auto      # the step gets the cores the two workers leave: 1 here (2 before: 1.4-2.0x slower beside the workers)
   out_dir: runs/quick
   log_every: 10
 dataset:

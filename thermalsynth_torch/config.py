@@ -415,8 +415,8 @@ class TrainConfig:
     num_workers: int = _f(2, ge=0, le=256, doc="DataLoader workers per process")
     device: str = _f("auto", doc="auto, cpu, cuda or cuda:N")
     amp: bool = _f(False, doc="mixed precision: float16 autocast with loss scaling on CUDA, bfloat16 autocast on CPU")
-    channels_last: bool = _f(False, doc="channels_last memory format of the model and its input (on a CPU 0.67-0.72x "
-                                        "the time of small_cnn's training step, 0.83-0.94x ResNet-18's and AlexNet's: "
+    channels_last: bool = _f(False, doc="channels_last memory format of the model and its input (on a CPU 0.52-0.72x "
+                                        "the time of small_cnn's training step, 0.77-0.90x ResNet-18's and AlexNet's: "
                                         "benchmarks/train_step.py); torch's CPU batch norm then computes its batch "
                                         "variance less exactly (README, 'What is approximate')")
     torch_threads: int | str = _f("auto", ge=1, le=4096, or_auto=True,
