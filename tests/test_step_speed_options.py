@@ -115,3 +115,16 @@ def test_channels_last_batch_norm_rounding_on_real_clips_is_small(ltd_frames):
     assert torch.isfinite(cl).all()
     assert (contiguous - ref).abs().max() < 1e-5
     assert (cl - ref).abs().max() < 2e-4
+
+
+def test_a_resume_may_change_the_threads_and_the_layout(tmp_path, capsys):
+    """Neither changes the sample stream, so ``--resume`` takes them without the warning
+    that other changed keys get (like ``train.num_workers``)."""
+    assert T.main(tiny(tmp_path / "part") + ["--stop-after-steps", "2"]) == 0
+    capsys.readouterr()
+    assert T.main(["--resume", str(tmp_path / "part" / "last.pt"), f"train.out_dir={tmp_path / 'resumed'}",
+                   "train.torch_threads=1", "train.channels_last=true"]) == 0
+    out, err = capsys.readouterr()
+    assert "(1 intra-op thread)" in out
+    assert "changed since the checkpoint" not in err, err
+    assert torch.load(tmp_path / "resumed" / "last.pt", weights_only=True)["config"]["train"]["torch_threads"] == 1

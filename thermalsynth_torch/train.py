@@ -36,7 +36,7 @@ from .trainer import EXIT_BAD_INPUT, EXIT_INTERRUPTED, Trainer, prepare_run  # n
 
 #: Config keys that may change on ``--resume`` without breaking the stream.
 RESUME_FREE_KEYS = ("train.epochs", "train.out_dir", "train.device", "train.log_every", "train.test_size",
-                    "train.num_workers", "train.amp", "train.channels_last", "eval.")
+                    "train.num_workers", "train.amp", "train.channels_last", "train.torch_threads", "eval.")
 #: Config keys whose change makes ``--resume`` meaningless (refused).
 RESUME_FIXED_KEYS = ("seed", "train.batch_size", "dataset.epoch_size", "train.model", "train.num_classes",
                      "clip.n_frames")

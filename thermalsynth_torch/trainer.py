@@ -132,10 +132,9 @@ def training_threads(tc, device: torch.device, cores: int | None = None, local_w
     (``LOCAL_WORLD_SIZE`` under torchrun), less ``train.num_workers``, at
     least 1. Each worker runs one thread, and a step whose threads outnumber
     the free cores waits, region by region, for the thread a worker has
-    descheduled: with
-    two workers on two cores the small CNN's step took 1.4x as long with two
-    threads as with one, 2.0x in channels_last (``benchmarks/train_step.py
-    --load-workers 2``).
+    descheduled: with two workers on two cores the small CNN's step took
+    1.4x as long with two threads as with one, 2.0x in channels_last
+    (``benchmarks/train_step.py --load-workers 2``).
     """
     if tc.torch_threads != "auto":
         return int(tc.torch_threads)
