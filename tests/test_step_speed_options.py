@@ -45,7 +45,7 @@ def test_auto_threads_are_the_cores_the_workers_leave(cores, world, workers, exp
 
 def test_auto_threads_read_the_affinity_and_torchrun(monkeypatch):
     tc = train_cfg("train.num_workers=1")
-    monkeypatch.setattr(os, "sched_getaffinity", lambda _pid: {0, 1, 2, 3, 4, 5})
+    monkeypatch.setattr(os, "sched_getaffinity", lambda _pid: {0, 1, 2, 3, 4, 5}, raising=False)
     monkeypatch.setenv("LOCAL_WORLD_SIZE", "2")
     assert training_threads(tc, CPU) == 2
 
