@@ -69,12 +69,18 @@ class Step:
         self.opt = make_optimizer(net, tc)
         self.model.train()
 
-    def __call__(self, x: torch.Tensor, y: torch.Tensor, target: torch.Tensor | None) -> torch.Tensor:
+    def forward_loss(self, x: torch.Tensor, y: torch.Tensor,
+                     target: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The logits and the loss the step descends (the label's cross-entropy and the fall map's)."""
         out = self.net(prepare(x, self.channels_last))
         logits, maps = out if self.head is not None else (out, None)
         loss = nn.functional.cross_entropy(logits, y)
         if maps is not None:
             loss = loss + self.tc.fall_map_weight * fall_map_loss(maps, target, self.tc.fall_map_pos_weight)
+        return logits, loss
+
+    def __call__(self, x: torch.Tensor, y: torch.Tensor, target: torch.Tensor | None) -> torch.Tensor:
+        logits, loss = self.forward_loss(x, y, target)
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         self.opt.step()
@@ -127,11 +133,7 @@ def agreement(cfg, model_path: str) -> dict:
     for s in (base, other):
         s.opt.zero_grad(set_to_none=True)
         torch.manual_seed(2)  # the same dropout masks (AlexNet) in both
-        out = s.net(prepare(x, s.channels_last))
-        lg, maps = out if s.head is not None else (out, None)
-        loss = nn.functional.cross_entropy(lg, y)
-        if maps is not None:
-            loss = loss + cfg.train.fall_map_weight * fall_map_loss(maps, target, cfg.train.fall_map_pos_weight)
+        lg, loss = s.forward_loss(x, y, target)
         loss.backward()
         logits.append(lg.detach())
         grads.append({n: p.grad for n, p in s.model.named_parameters()})
