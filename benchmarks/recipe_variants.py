@@ -57,6 +57,17 @@ Variants (``--variants``):
   ``train.lr`` 0.006 or 0.0015; ``fall_map_width12``: the fall map on
   ``small_cnn`` at width 12; ``fall_map_pw30_r4``: pos weight 30 with 4
   replayed batches after each fresh one instead of the config's;
+  ``fall_map_pw30_cl``: pos weight 30 in channels_last (``train.channels_last``,
+  as the quick config trains; the other variants train in the default
+  layout); ``fall_map_pw30_cl_bf16``: the same with bfloat16 autocast
+  (``train.amp``) in training; ``fall_map_pw30_full_res``: ``fall_map_pw30_cl``
+  on ``small_cnn_full_res``; ``scene_map_pw30``: ``fall_map_pw30_cl`` with the
+  head predicting every channel of the scene map
+  (``train.fall_map_classes``: the falling person, people not falling, gulls,
+  floating objects, boats, glints; :func:`~thermalsynth_torch.fall_map.scene_map`)
+  instead of the fall's alone; ``person_map_pw30``: the fall's and the people
+  not falling; every variant is scored in
+  float32, as ``evaluate.py`` scores;
 * ``focal``: the focal loss (gamma 2: each clip's cross-entropy times
   (1 - p_true)^2) instead of the cross-entropy, the steps the same;
 * ``data_half`` / ``data_quarter``: the first 1/2 or 1/4 of the training clips
@@ -106,10 +117,17 @@ from thermalsynth_torch import load_config  # noqa: E402
 from thermalsynth_torch.augment import PhotometricJitter  # noqa: E402
 from thermalsynth_torch.config import Config  # noqa: E402
 from thermalsynth_torch.dataset import ThermalSynthDataset  # noqa: E402
-from thermalsynth_torch.fall_map import FallMapHead, WithFallMap, fall_map_loss, fall_map_targets  # noqa: E402
+from thermalsynth_torch.fall_map import (  # noqa: E402
+    MAP_CLASSES,
+    FallMapHead,
+    WithFallMap,
+    fall_map_loss,
+    fall_map_targets,
+    map_channels,
+)
 from thermalsynth_torch.models import FallDetector, build_model, small_cnn, small_cnn_full_res  # noqa: E402
 from thermalsynth_torch.realeval import condition_config  # noqa: E402
-from thermalsynth_torch.trainer import learning_rate, make_optimizer  # noqa: E402
+from thermalsynth_torch.trainer import autocast, learning_rate, make_optimizer, prepare  # noqa: E402
 
 VARIANTS: dict[str, dict] = {
     "base": {},
@@ -136,15 +154,25 @@ VARIANTS: dict[str, dict] = {
     "fall_map3_pw100": {"fall_map_weight": 3.0, "fall_map_pos_weight": 100.0},
     "fall_map10_pw30": {"fall_map_weight": 10.0, "fall_map_pos_weight": 30.0},
     "fall_map_pw30_r4": {"fall_map_weight": 1.0, "fall_map_pos_weight": 30.0, "replays": 4},
+    "fall_map_pw30_cl": {"fall_map_weight": 1.0, "fall_map_pos_weight": 30.0, "channels_last": True},
+    "fall_map_pw30_cl_bf16": {"fall_map_weight": 1.0, "fall_map_pos_weight": 30.0, "channels_last": True,
+                              "amp": True},
     "fall_map_pw100": {"fall_map_weight": 1.0, "fall_map_pos_weight": 100.0},
     "fall_map_lr6": {"fall_map_weight": 1.0, "lr": 0.006},
     "fall_map_lr15": {"fall_map_weight": 1.0, "lr": 0.0015},
     "fall_map_width12": {"fall_map_weight": 1.0, "model": lambda: small_cnn(2, 3, width=12)},
+    "scene_map_pw30": {"fall_map_weight": 1.0, "fall_map_pos_weight": 30.0, "channels_last": True,
+                       "map_classes": MAP_CLASSES},
+    "person_map_pw30": {"fall_map_weight": 1.0, "fall_map_pos_weight": 30.0, "channels_last": True,
+                        "map_classes": ("fall", "person")},
+    "fall_map_pw30_full_res": {"fall_map_weight": 1.0, "fall_map_pos_weight": 30.0, "channels_last": True,
+                               "model": lambda: small_cnn_full_res(2, 3)},
     "replays4": {"replays": 4},
     "data_half": {"data_share": 2},
     "data_quarter": {"data_share": 4},
 }
 SHIFT_PX = 3
+CPU = torch.device("cpu")
 PHOTO = PhotometricJitter(gain=(0.8, 1.25), gamma=(0.8, 1.25), offset_levels=(-0.06 * 255, 0.06 * 255))
 """``photo``: ``train.augment_gain: [0.8, 1.25]``, ``augment_gamma: [0.8, 1.25]``, ``augment_offset: [-15.3, 15.3]``."""
 
@@ -164,12 +192,13 @@ def _one_thread(_worker_id: int) -> None:
     torch.set_num_threads(1)
 
 
-def generate(cfg: Config, split: str, n: int, fall_maps: bool = False) -> tuple:
+def generate(cfg: Config, split: str, n: int, fall_maps: bool = False, scene_maps: bool = False) -> tuple:
     """``n`` clips of ``split`` as uint8 levels (N, T, H, W), their labels and
     ``(kind, phase, mannequin, visible_px, visible_contrast)``; with
-    ``fall_maps`` also their fall maps, bool (N, H, W)."""
+    ``fall_maps`` also their fall maps, bool (N, H, W); with ``scene_maps``
+    their scene maps instead, bool (N, len(MAP_CLASSES), H, W)."""
     ds = ThermalSynthDataset(cfg, split=split, num_samples=n, return_meta=True, block=32,
-                             return_fall_map=fall_maps)
+                             return_fall_map=list(MAP_CLASSES) if scene_maps else fall_maps)
     dl = torch.utils.data.DataLoader(ds, batch_size=32, num_workers=2, collate_fn=_collate,
                                      multiprocessing_context="fork", worker_init_fn=_one_thread)
     xs, ys, metas, fms = [], [], [], []
@@ -179,13 +208,34 @@ def generate(cfg: Config, split: str, n: int, fall_maps: bool = False) -> tuple:
         metas += m
         fms += fm
     out = (torch.cat(xs).numpy(), torch.cat(ys).numpy(), metas)
-    return (*out, torch.cat(fms).numpy()) if fall_maps else out
+    return (*out, torch.cat(fms).numpy()) if fall_maps or scene_maps else out
 
 
 def cache_files(folder: Path, name: str) -> list[Path]:
     """The clips, labels and metadata files of set ``name`` in a ``--cache``
     folder (and the fall maps of the training set)."""
     return [folder / f"{name}_{k}" for k in ("x.npy", "y.npy", "meta.json", *(("fall_map.npy",) * (name == "train")))]
+
+
+def scene_maps(cfg: Config, args: argparse.Namespace, sets: dict) -> np.ndarray:
+    """The training clips' scene maps, bits packed along the last axis (N, C, H, ceil(W / 8)):
+    from ``--cache`` (``train_scene_map.npy``) or made by generating the training clips again,
+    which must give the same clips (the scene map draws nothing)."""
+    path = None if args.cache is None else args.cache / "train_scene_map.npy"
+    if path is not None and path.exists():
+        return np.load(path)
+    t0 = time.perf_counter()
+    x, y, _, maps = generate(cfg, "train", args.train, scene_maps=True)
+    if not (np.array_equal(x, sets["train"][0]) and np.array_equal(y, sets["train"][1])
+            and np.array_equal(maps[:, 0], sets["train"][3])):
+        raise SystemExit("the training clips made with scene maps differ from those without: the scene map "
+                         "must not change a sample")
+    packed = np.packbits(maps, axis=-1)
+    print(f"generated the scene maps of {args.train} training clips in {time.perf_counter() - t0:.0f} s "
+          "(the same clips as without)", flush=True)
+    if path is not None:
+        np.save(path, packed)
+    return packed
 
 
 def read_cached(files: list[Path]) -> tuple:
@@ -266,16 +316,27 @@ def train_and_score(name: str, seed: int, cfg: Config, sets: dict) -> list[dict]
         model = build_model(tc.model, tc.num_classes, cfg.clip.n_frames)
     head = None
     trained: nn.Module = model
+    channels = map_channels(spec.get("map_classes", True))
     if "fall_map_weight" in spec:
-        head = FallMapHead(model, spec.get("fall_map_layer", "auto"), tuple(sets["train"][0].shape[1:]))
+        head = FallMapHead(model, spec.get("fall_map_layer", "auto"), tuple(sets["train"][0].shape[1:]),
+                           maps=1 if channels is None else len(channels))
         trained = WithFallMap(model, head)
+    channels_last, amp = spec.get("channels_last", False), spec.get("amp", False)
+    if channels_last:
+        trained = trained.to(memory_format=torch.channels_last)
     opt = make_optimizer(trained, tc)
     averages = {f"ema{d:g}": AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(d), use_buffers=True)
                 for d in spec.get("ema", ())}
     x_all, y_all, _, fall_maps = sets["train"]
     n_clips = len(y_all) // share
     x, y = torch.from_numpy(x_all[:n_clips]), torch.from_numpy(y_all[:n_clips])
-    if head is not None:
+    if head is not None and channels is not None:
+        w = x_all.shape[-1]
+        packed = sets["train_scene_map"]
+        targets = torch.cat([fall_map_targets(torch.from_numpy(np.unpackbits(
+            packed[i:i + 500][:, list(channels)], axis=-1, count=w).astype(bool)), head.size) > 0.5
+            for i in range(0, n_clips, 500)])
+    elif head is not None:
         targets = torch.cat([fall_map_targets(torch.from_numpy(fall_maps[i:i + 1000]), head.size) > 0.5
                              for i in range(0, n_clips, 1000)])  # in chunks: 0.2 GB of maps, not 0.85 as float32
     b = tc.batch_size
@@ -308,10 +369,13 @@ def train_and_score(name: str, seed: int, cfg: Config, sets: dict) -> list[dict]
             xb = x[idx].float() / 255
             if "augment" in spec:
                 xb = augment(xb, spec["augment"], gen)
-            if head is None:
-                logits = model(xb)
-            else:
-                logits, maps = trained(xb)
+            xb = prepare(xb, channels_last)
+            with autocast(CPU, amp):
+                if head is None:
+                    logits = model(xb)
+                else:
+                    logits, maps = trained(xb)
+            logits = logits.float()
             per_clip = nn.functional.cross_entropy(logits, y[idx], reduction="none")
             last_loss[idx] = per_clip.detach()
             if "focal_gamma" in spec:
@@ -319,7 +383,7 @@ def train_and_score(name: str, seed: int, cfg: Config, sets: dict) -> list[dict]
                 per_clip = per_clip * (1 - torch.exp(-per_clip)) ** spec["focal_gamma"]
             loss = per_clip.mean() if weights is None else (per_clip * weights).sum() / weights.sum()
             if head is not None:
-                loss = loss + spec["fall_map_weight"] * fall_map_loss(maps, targets[idx].float(),
+                loss = loss + spec["fall_map_weight"] * fall_map_loss(maps.float(), targets[idx].float(),
                                                                       tc.fall_map_pos_weight)
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -339,7 +403,7 @@ def score(model: nn.Module, name: str, seed: int, sets: dict, extra: dict) -> di
     model.eval()
     with torch.no_grad():
         for set_name, clips in sets.items():
-            if set_name == "train":
+            if set_name in ("train", "train_scene_map"):
                 continue
             xs, ys, metas = clips
             xt = torch.from_numpy(xs)
@@ -390,6 +454,8 @@ def main() -> None:
     torch.set_num_threads(1)
     cfg = load_config(args.config, args.overrides)
     sets = clip_sets(cfg, args)
+    if any("map_classes" in VARIANTS[v] for v in args.variants):
+        sets["train_scene_map"] = scene_maps(cfg, args, sets)
     if args.also_val is not None:
         files = cache_files(args.also_val, "val")
         if not all(f.is_file() for f in files):

@@ -1,16 +1,20 @@
 """The training step on a CPU: torch's default (contiguous, NCHW) memory
-format against ``train.channels_last``, with 1 and 2 intra-op threads, for
+format against ``train.channels_last`` (and with ``--amp`` bfloat16 autocast,
+``train.amp``), with 1 and 2 intra-op threads, for
 the quick recipe's step (``small_cnn``, the fall-map head where the config
 has one, AdamW, batch 32 of 3 x 185 x 115) and optionally AlexNet / ResNet-18.
 Prints a table and writes benchmarks/results/train_step.json.
 
     python benchmarks/train_step.py [--config configs/quick.yaml] [--models small_cnn]
-                                    [--threads 1 2] [--steps 20] [--rounds 5] [--load-workers 0 2]
+                                    [--threads 1 2] [--steps 20] [--rounds 5] [--load-workers 0 2] [--amp]
 
 ``--load-workers N``: the same rounds again while N processes (one torch
 thread each, like DataLoader workers) make clips of the config's training
 split, as the quick run's two workers do beside its step; each load gets
-its own rows.
+its own rows. ``--amp``: every (model, threads, format) also under bfloat16
+autocast, as ``train.amp`` trains on a CPU (fast where the CPU has bfloat16
+instructions, ``avx512_bf16`` or AMX; emulated, and slower, where not: the
+JSON records which).
 
 Each round times ``--steps`` steps of every (model, threads, format) in
 turn, after warm-up steps, on the same batch: the machine is shared, so the
@@ -42,17 +46,19 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 from thermalsynth_torch import load_config  # noqa: E402
 from thermalsynth_torch.fall_map import FallMapHead, WithFallMap, fall_map_loss  # noqa: E402
 from thermalsynth_torch.models import build_model  # noqa: E402
-from thermalsynth_torch.trainer import make_optimizer, prepare  # noqa: E402
+from thermalsynth_torch.trainer import autocast, make_optimizer, prepare  # noqa: E402
 
+CPU = torch.device("cpu")
 MODEL_PATHS = {"small_cnn": "thermalsynth_torch.models:small_cnn", "alexnet": "alexnet", "resnet18": "resnet18"}
 
 
 class Step:
     """The trainer's step (``Trainer.step`` without its bookkeeping) for one model and memory format."""
 
-    def __init__(self, cfg, model_path: str, channels_last: bool, state: dict | None = None) -> None:
+    def __init__(self, cfg, model_path: str, channels_last: bool, state: dict | None = None,
+                 amp: bool = False) -> None:
         tc = cfg.train
-        self.tc, self.channels_last = tc, channels_last
+        self.tc, self.channels_last, self.amp = tc, channels_last, amp
         torch.manual_seed(0)
         self.model = build_model(model_path, tc.num_classes, cfg.clip.n_frames)
         if state is not None:
@@ -72,11 +78,13 @@ class Step:
     def forward_loss(self, x: torch.Tensor, y: torch.Tensor,
                      target: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
         """The logits and the loss the step descends (the label's cross-entropy and the fall map's)."""
-        out = self.net(prepare(x, self.channels_last))
+        with autocast(CPU, self.amp):
+            out = self.net(prepare(x, self.channels_last))
         logits, maps = out if self.head is not None else (out, None)
+        logits = logits.float()
         loss = nn.functional.cross_entropy(logits, y)
         if maps is not None:
-            loss = loss + self.tc.fall_map_weight * fall_map_loss(maps, target, self.tc.fall_map_pos_weight)
+            loss = loss + self.tc.fall_map_weight * fall_map_loss(maps.float(), target, self.tc.fall_map_pos_weight)
         return logits, loss
 
     def __call__(self, x: torch.Tensor, y: torch.Tensor, target: torch.Tensor | None) -> torch.Tensor:
@@ -153,20 +161,22 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--load-workers", type=int, nargs="+", default=[0])
     ap.add_argument("--load-warmup", type=float, default=20.0, help="seconds the load runs before timing")
+    ap.add_argument("--amp", action="store_true", help="also time each variant under bfloat16 autocast")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "train_step.json")
     args = ap.parse_args()
     cfg = load_config(args.config)
-    variants = [(m, t, cl) for m in args.models for t in args.threads for cl in (False, True)]
-    steps = {v: Step(cfg, MODEL_PATHS[v[0]], v[2]) for v in variants}
+    variants = [(m, t, cl, amp) for m in args.models for t in args.threads for amp in (False, True)[:1 + args.amp]
+                for cl in (False, True)]
+    steps = {v: Step(cfg, MODEL_PATHS[v[0]], v[2], amp=v[3]) for v in variants}
     data = {v: batch(cfg, s.head, cfg.train.batch_size) for v, s in steps.items()}
     for v in variants:
         torch.set_num_threads(v[1])
         for _ in range(args.warmup):
             steps[v](*data[v])
     rows = []
-    print(f"| model | threads | memory format | clip-making processes beside it | ms per step (median of "
-          f"{args.rounds}) | samples/s | time against contiguous |")
-    print("| --- | ---: | --- | ---: | ---: | ---: | ---: |")
+    print(f"| model | threads | memory format | autocast | clip-making processes beside it | ms per step (median of "
+          f"{args.rounds}) | samples/s | time against contiguous float32 |")
+    print("| --- | ---: | --- | --- | ---: | ---: | ---: | ---: |")
     for load in args.load_workers:
         stop = mp.get_context("fork").Event()
         procs = [mp.get_context("fork").Process(target=make_clips, args=(args.config, w, stop), daemon=True)
@@ -181,15 +191,16 @@ def main() -> None:
             p.join(timeout=60)
             if p.is_alive():
                 p.terminate()
-        for m, t, cl in variants:
-            med = statistics.median(times[(m, t, cl)])
-            ref = statistics.median(times[(m, t, False)])
-            row = {"model": m, "threads": t, "channels_last": cl, "load_workers": load, "ms_per_step": 1000 * med,
-                   "samples_per_s": cfg.train.batch_size / med, "time_ratio": med / ref,
-                   "rounds_ms": [1000 * x for x in times[(m, t, cl)]]}
+        for v in variants:
+            m, t, cl, amp = v
+            med = statistics.median(times[v])
+            ref = statistics.median(times[(m, t, False, False)])
+            row = {"model": m, "threads": t, "channels_last": cl, "amp": amp, "load_workers": load,
+                   "ms_per_step": 1000 * med, "samples_per_s": cfg.train.batch_size / med, "time_ratio": med / ref,
+                   "rounds_ms": [1000 * x for x in times[v]]}
             rows.append(row)
-            print(f"| {m} | {t} | {'channels_last' if cl else 'contiguous'} | {load} | {row['ms_per_step']:.1f} | "
-                  f"{row['samples_per_s']:.0f} | {row['time_ratio']:.3f} |")
+            print(f"| {m} | {t} | {'channels_last' if cl else 'contiguous'} | {'bfloat16' if amp else '-'} | {load} "
+                  f"| {row['ms_per_step']:.1f} | {row['samples_per_s']:.0f} | {row['time_ratio']:.3f} |")
     torch.set_num_threads(1)
     agree = {m: agreement(cfg, MODEL_PATHS[m]) for m in args.models}
     for m, a in agree.items():
@@ -200,6 +211,7 @@ def main() -> None:
     args.out.write_text(json.dumps({
         "config": args.config, "fall_map_weight": cfg.train.fall_map_weight, "batch_size": cfg.train.batch_size,
         "torch": torch.__version__, "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "bf16_instructions": bool(torch.ops.mkldnn._is_mkldnn_bf16_supported()),
         "steps_per_round": args.steps, "rounds": args.rounds, "rows": rows, "agreement": agree}, indent=1) + "\n")
     print(f"wrote {args.out}")
 

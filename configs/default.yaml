@@ -142,6 +142,7 @@ train:
   fall_map_weight: 0.0      # > 0: an auxiliary loss on where the fall's pixels are (thermalsynth_torch.fall_map; configs/quick.yaml: 1.0)
   fall_map_layer: auto      # the module it reads (auto: the last at 1/8 of the input or finer)
   fall_map_pos_weight: 10.0
+  fall_map_classes: [fall]  # the maps the head predicts: also person, gull, floating, boat, glint (the scene map's other channels)
   lr: 0.001
   momentum: 0.9
   weight_decay: 0.0

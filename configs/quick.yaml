@@ -55,9 +55,12 @@
 # * AdamW with a onecycle learning-rate schedule: with the previous four-layer
 #   small CNN on 8,000 cached clips, six passes reached 93 % test accuracy
 #   against 90 % for SGD (lr 5e-3, momentum 0.9) in the same steps;
-# * float32: bfloat16 autocast (train.amp) was 1.5-1.8x faster on the earlier
-#   development CPU (with bfloat16 instructions) but is 1.5x slower than float32
-#   on the current one (AVX-512 without BF16), so it is off.
+# * float32: bfloat16 autocast (train.amp) takes 0.45x the time of the float32
+#   step on a CPU with bfloat16 instructions (avx512_bf16: the AMD EPYC of
+#   2026-12-24; benchmarks/train_step.py --amp) and 1.5x on one without, and
+#   over four seeds on the same clips it scored 1.0-1.2 points lower on the
+#   real composites, one seed calling 24 of 97 empty real stills falls
+#   (benchmarks/recipe_variants.py, fall_map_pw30_cl_bf16), so it is off.
 # Results (synthetic and real-background) and run time: README, "Results".
 # benchmarks/detector_variants.py compares architectures on the same clips,
 # scored on the validation split; benchmarks/recipe_variants.py compares recipe

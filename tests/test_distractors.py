@@ -281,3 +281,26 @@ def test_gull_mode_ratios_sum_to_at_most_one():
     with pytest.raises(ConfigError, match="distractors.gull_sit_ratio"):
         load_config(None, ["distractors.gull_land_ratio=0.7", "distractors.gull_sit_ratio=0.5"])
     assert load_config(None, ["distractors.gull_land_ratio=0.5", "distractors.gull_sit_ratio=0.5"])
+
+
+def test_masks_per_kind_are_what_was_drawn_and_together_the_distractor_mask(scene):
+    cfg = _on(*KINDS)
+    frames = np.full((3, *scene.frame_size), 90.0, np.float32)
+    seen = set()
+    for seed in range(6):
+        params = DistractorParams.sample(np.random.default_rng(seed), cfg, scene, 3, DT)
+        out, masks = draw_distractors(frames, params, scene, return_masks=True)
+        assert np.array_equal(out, draw_distractors(frames, params, scene))  # the masks change no pixel
+        assert set(masks) <= set(params.kinds)
+        for kind, m in masks.items():
+            assert m.shape == frames.shape and m.dtype == np.float32 and 0.0 <= m.min() and m.max() <= 1.0
+            assert m.any()
+            # where the kind's coverage is whole, the frame shows the object, not the flat background
+            # (unless a nearer object of another kind hides it)
+            others = np.max([o for k, o in masks.items() if k != kind], axis=0) if len(masks) > 1 else 0.0
+            whole = (m == 1.0) & (others == 0.0)
+            assert (out[whole] != 90.0).mean() > 0.9
+        seen |= set(masks)
+        union = np.max(list(masks.values()), axis=0) if masks else np.zeros(frames.shape, np.float32)
+        np.testing.assert_array_equal(union, distractor_mask(params, scene))
+    assert seen == set(KINDS)

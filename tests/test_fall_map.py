@@ -19,12 +19,15 @@ from thermalsynth_torch import train as T  # noqa: E402
 from thermalsynth_torch.checkpoint import checkpoint_dict, load_detector  # noqa: E402
 from thermalsynth_torch.config import ConfigError  # noqa: E402
 from thermalsynth_torch.fall_map import (  # noqa: E402
+    MAP_CLASSES,
     FallMapHead,
     WithFallMap,
     fall_map,
     fall_map_loss,
     fall_map_tap,
     fall_map_targets,
+    map_channels,
+    scene_map,
 )
 from thermalsynth_torch.models import FallDetector, build_model  # noqa: E402
 from thermalsynth_torch.trainer import DEBUG_ENV, ReplayStore  # noqa: E402
@@ -141,6 +144,77 @@ def test_dataset_fall_map_is_the_meta_mask_through_the_water_warp():
     assert 0 < falls < 10
 
 
+def test_scene_map_stacks_the_fall_map_and_the_union_of_each_class():
+    fall = np.zeros((5, 4), bool)
+    fall[2, 2] = True
+    gull = np.zeros((3, 5, 4), bool)
+    gull[0, 0, 1] = gull[2, 4, 0] = True
+    person = np.zeros((3, 5, 4), bool)
+    person[1, 3, 3] = True
+    m = scene_map(fall, {"gull": gull, "person": person, "boat": None}, 5, 4)
+    assert m.shape == (len(MAP_CLASSES), 5, 4) and m.dtype == bool
+    at = {MAP_CLASSES[c]: sorted(map(tuple, np.argwhere(m[c]).tolist())) for c in range(len(MAP_CLASSES))}
+    assert at == {"fall": [(2, 2)], "person": [(3, 3)], "gull": [(0, 1), (4, 0)], "floating": [], "boat": [],
+                  "glint": []}
+    with pytest.raises(ValueError, match="unknown classes.*'fish'"):
+        scene_map(fall, {"fish": gull}, 5, 4)
+    with pytest.raises(ValueError, match=r"'gull' crop pixels \(T, 6, 4\)"):
+        scene_map(np.zeros((6, 4), bool), {"gull": gull}, 6, 4)
+
+
+@pytest.mark.parametrize("bad, why", [(["fall", "fish"], "unknown"), ([], "empty"), (["gull", "gull"], "repeated"),
+                                      ("fall", "expected True / False or a list")])
+def test_map_channels_name_the_field_and_the_fault(bad, why):
+    assert map_channels(["glint", "fall"]) == (5, 0) and map_channels(False) is None
+    with pytest.raises(ConfigError, match=rf"train\.fall_map_classes: .*{why}"):
+        map_channels(bad, "train.fall_map_classes")
+
+
+def test_a_head_of_several_maps_and_its_targets():
+    det = FallDetector(tiny_net(2, 3), "tiny", 2, 3)
+    head = FallMapHead(det, "auto", (3, 185, 115), maps=4)
+    _, maps = WithFallMap(det, head)(torch.rand(2, 3, 185, 115))
+    assert maps.shape == (2, 4, *head.size)
+    sm = torch.zeros((2, 4, 185, 115), dtype=torch.bool)
+    sm[1, 3, 100, 50] = True
+    t = fall_map_targets(sm, head.size)
+    # each channel pooled as a fall map alone is (a pixel can sit in two overlapping cells)
+    assert t.shape == maps.shape and t.sum() == t[1, 3].sum() >= 1
+    torch.testing.assert_close(t[:, 3], fall_map_targets(sm[:, 3], head.size)[:, 0])
+    assert float(fall_map_loss(maps.detach(), t, 30.0)) > 0
+    with pytest.raises(ValueError, match="maps must be an integer >= 1"):
+        FallMapHead(det, "auto", (3, 185, 115), maps=0)
+
+
+def test_dataset_scene_map_marks_people_and_hard_negatives_where_they_are():
+    cfg = load_config("quick", ["motion.fall_ratio=0.4", "distractors.gull_probability=0.5",
+                                "distractors.floating_probability=0.5", "distractors.boat_probability=0.3",
+                                "distractors.glint_probability=0.5"])
+    n = 24
+    ds = ThermalSynthDataset(cfg, split="val", return_fall_map=list(MAP_CLASSES), return_meta=True, num_samples=n)
+    plain = ThermalSynthDataset(cfg, split="val", num_samples=n)
+    two = ThermalSynthDataset(cfg, split="val", return_fall_map=["gull", "fall"], num_samples=n)
+    wc = cfg.warp
+    shown = {c: 0 for c in MAP_CLASSES}
+    for i in range(n):
+        clip, label, sm, meta = ds.sample(i)
+        assert torch.equal(clip, plain.sample(i)[0])  # the scene map changes no sample
+        assert sm.dtype == torch.bool and sm.shape == (len(MAP_CLASSES), wc.height, wc.width)
+        assert np.array_equal(sm[0].numpy(), meta["fall_map"]) and np.array_equal(meta["scene_map"], sm.numpy())
+        assert torch.equal(two.sample(i)[2], sm[[2, 0]])  # the channels asked for, in that order
+        warped = water_warp_opencv(meta["mask"].astype(np.float32), wc.polygon, wc.height, wc.width) > 0.5
+        if int(label) == 0 and meta["n_bystanders"] == 0:
+            # a person who does not fall: its own pixels in the crop, and nothing else is a person
+            assert np.array_equal(sm[1].numpy(), warped.any(axis=0))
+        if int(label) == 1 and meta["n_bystanders"] == 0:
+            assert not sm[1].any()  # the falling person is the fall's, not a person's who does not fall
+        for c, kind in enumerate(MAP_CLASSES[2:], start=2):
+            if sm[c].any():
+                assert meta["distractors"][kind] > 0  # no class pixels without its object
+        shown = {c: shown[c] + int(sm[k].any()) for k, c in enumerate(MAP_CLASSES)}
+    assert all(shown[c] > 0 for c in ("fall", "person", "gull", "floating", "glint")), shown
+
+
 def test_config_validates_the_fall_map_fields():
     tc = load_config(None, ["train.fall_map_weight=0.5", "train.fall_map_pos_weight=3"]).train
     assert (tc.fall_map_weight, tc.fall_map_pos_weight, tc.fall_map_layer) == (0.5, 3.0, "auto")
@@ -189,6 +263,27 @@ def test_training_with_the_fall_map_resumes_exactly_and_saves_the_detector_alone
                    f"train.out_dir={tmp_path / 'bad'}"]) == 2
     err = capsys.readouterr().err
     assert "train.fall_map_layer" in err and "'backbone.8'" in err and "Traceback" not in err
+
+
+def test_training_with_scene_map_classes_predicts_them_and_resumes_only_with_them(tmp_path, monkeypatch, capsys):
+    common = ("dataset.epoch_size=32", "train.num_workers=0", "train.passes=1", "train.fall_map_weight=1.0",
+              "train.fall_map_classes=[fall, person, floating]", "distractors.floating_probability=0.5")
+    assert T.main(tiny(tmp_path / "part", *common) + ["--stop-after-steps", "2"]) == 0
+    ck = torch.load(tmp_path / "part" / "last.pt", weights_only=True)
+    assert ck["fall_map_head"]["conv.weight"].shape[0] == 3 and ck["fall_map_classes"] == ["fall", "person",
+                                                                                           "floating"]
+    assert T.resolve_config(T.parse_args(["--resume", str(tmp_path / "part" / "last.pt")]))[0].train \
+        .fall_map_classes == ("fall", "person", "floating")
+    capsys.readouterr()
+    assert T.main(["--resume", str(tmp_path / "part" / "last.pt"), "train.fall_map_classes=[fall]",
+                   f"train.out_dir={tmp_path / 'bad'}"]) == 2
+    err = capsys.readouterr().err
+    assert "train.fall_map_classes" in err and "'person'" in err and "Traceback" not in err
+    assert T.main(["--resume", str(tmp_path / "part" / "last.pt"), f"train.out_dir={tmp_path / 'resumed'}"]) == 0
+    capsys.readouterr()
+    assert T.main(tiny(tmp_path / "bad2", "train.fall_map_weight=1", "train.fall_map_classes=[fall, fish]")) == 2
+    err = capsys.readouterr().err
+    assert "train.fall_map_classes" in err and "fish" in err and "Traceback" not in err
 
 
 def test_resuming_a_checkpoint_from_before_the_fall_map_warns_of_nothing(tmp_path, capsys):
@@ -251,3 +346,12 @@ def test_training_with_the_fall_map_under_passes_auto(tmp_path, monkeypatch):
         want = fall_map_targets(torch.stack([maps[i] for i in s["indices"]]), tuple(got.shape[-2:]))
         assert torch.equal(got, want)
     assert any(m.any() for m in maps.values())  # falls among them: the check saw person cells
+
+
+def test_doctests():
+    import doctest
+
+    from thermalsynth_torch import fall_map as module
+
+    result = doctest.testmod(module)
+    assert result.attempted >= 6 and result.failed == 0

@@ -14,8 +14,9 @@ A checkpoint is a dict saved by :func:`torch.save` (plain data, so that a
 - the stream: ``epoch``, ``step``, ``global_step``, ``steps_per_epoch``,
   ``sample_position``, ``world_size``, ``num_workers``, ``best_val_acc``,
   ``best_epoch``; ``best`` also ``val`` (its validation metrics);
-- ``last`` only: ``optimizer``, ``fall_map_head`` and ``fall_map_layer``
-  (the training-only head's state dict and the module it reads,
+- ``last`` only: ``optimizer``, ``fall_map_head``, ``fall_map_layer`` and
+  ``fall_map_classes`` (the training-only head's state dict, the module it
+  reads and the maps it predicts, ``train.fall_map_classes``;
   :mod:`~thermalsynth_torch.fall_map`; None where ``train.fall_map_weight``
   is 0), ``scaler`` (None without loss scaling),
   ``position`` (:class:`~thermalsynth_torch.trainer.Position` as a dict) and

@@ -406,6 +406,11 @@ class TrainConfig:
     fall_map_pos_weight: float = _f(10.0, gt=0.0, le=1000.0,
                                     doc="fall_map_weight > 0: weight of the person's cells against the others in "
                                         "the fall map's binary cross-entropy (a person covers a few of some 300)")
+    fall_map_classes: tuple = _f(("fall",), names=True,
+                                 doc="fall_map_weight > 0: the maps the head predicts, one channel each, from "
+                                     "the sample's scene map (thermalsynth_torch.fall_map.MAP_CLASSES: fall, "
+                                     "person (people not falling), gull, floating, boat, glint); [fall]: the "
+                                     "fall map alone")
     val_size: int = _f(34596, ge=2, doc="fixed synthetic validation samples (paper: 17,298 per class)")
     test_size: int = _f(2000, ge=0, doc="synthetic test samples evaluated after training (0: skip)")
     test_checkpoint: str = _f("best", choices=("best", "last"),
@@ -767,6 +772,9 @@ def _validate_semantics(cfg: Config) -> None:
             f"shader.material: {cfg.shader.material!r} is not a known material; "
             f"known: {', '.join(sorted(MATERIAL_EMISSIVITY))} (or set shader.material_emissivity)"
         )
+    from .fall_map import map_channels  # local: fall_map imports torch
+
+    map_channels(cfg.train.fall_map_classes, "train.fall_map_classes")
     if cfg.train.replays_per_fresh is not None and cfg.train.passes != "auto":
         raise ConfigError(f"train.replays_per_fresh: {cfg.train.replays_per_fresh} needs train.passes: auto (it "
                           f"sets how many replayed steps follow each fresh batch), got {cfg.train.passes!r}")

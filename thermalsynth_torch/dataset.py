@@ -54,6 +54,7 @@ from torch.utils.data import IterableDataset, get_worker_info
 from .backgrounds import check_source
 from .blocks import run_in_order
 from .config import Config, ConfigError, config_from_dict, load_config
+from .fall_map import map_channels
 from .sample import render_sample, render_sample_steps
 from .worker import WorkerState
 
@@ -111,7 +112,12 @@ class ThermalSynthDataset(IterableDataset):
             any frame, all False without a fall
             (:func:`~thermalsynth_torch.fall_map.fall_map`; the target of
             ``train.fall_map_weight``). With ``return_meta`` too the items
-            are ``(clip, label, fall_map, meta)``.
+            are ``(clip, label, fall_map, meta)``. A sequence of names of
+            :data:`~thermalsynth_torch.fall_map.MAP_CLASSES` instead (such as
+            ``("fall", "person", "gull")``): those channels of the sample's
+            scene map, bool ``[len(names), H_out, W_out]``
+            (:func:`~thermalsynth_torch.fall_map.scene_map`;
+            ``train.fall_map_classes``).
         block: contiguous indices per worker turn (use the batch size to get
             the same batch order for any number of workers).
         epoch: epoch of the training stream (see :meth:`set_epoch`).
@@ -133,7 +139,7 @@ class ThermalSynthDataset(IterableDataset):
     def __init__(self, config: Config | str | None = None, split: str = "train", num_samples: int | None = None,
                  return_meta: bool = False, block: int = 1, epoch: int = 0, start_batch: int = 0,
                  rank: int | None = None, world: int | None = None, auto_epoch: bool = False,
-                 return_fall_map: bool = False) -> None:
+                 return_fall_map: bool | Sequence[str] = False) -> None:
         super().__init__()
         if isinstance(config, Mapping):
             config = config_from_dict(dict(config))
@@ -154,6 +160,8 @@ class ThermalSynthDataset(IterableDataset):
         self.num_samples = config.dataset.epoch_size if num_samples is None else num_samples
         self.return_meta = return_meta
         self.return_fall_map = return_fall_map
+        self._map_channels = map_channels(return_fall_map)
+        self._scene_map = self._map_channels is not None or return_meta  # else its warps are skipped
         self.block = block
         self.rank, self.world = rank, world
         self.auto_epoch = auto_epoch
@@ -241,7 +249,7 @@ class ThermalSynthDataset(IterableDataset):
 
         def steps(i: int):
             out = yield from render_sample_steps(self.config, st, np.random.default_rng(self.sample_seed(i)), seed=i,
-                                                 split_id=SPLITS[self.split])
+                                                 split_id=SPLITS[self.split], scene_map=self._scene_map)
             return i, self._finish(i, *out)
 
         yield from run_in_order(st.body, (steps(i) for i in indices), self.config.dataset.generation_batch)
@@ -267,7 +275,8 @@ class ThermalSynthDataset(IterableDataset):
         """Sample ``index`` of this split (pure function of config, seed, split, index)."""
         st = self._worker()
         rng = np.random.default_rng(self.sample_seed(index))
-        return self._finish(index, *render_sample(self.config, st, rng, seed=index, split_id=SPLITS[self.split]))
+        return self._finish(index, *render_sample(self.config, st, rng, seed=index, split_id=SPLITS[self.split],
+                                                  scene_map=self._scene_map))
 
     def samples(self, indices: Sequence[int]) -> list:
         """Samples ``indices`` of this split (:meth:`generate`)."""
@@ -280,7 +289,9 @@ class ThermalSynthDataset(IterableDataset):
         clip_t = torch.from_numpy(clip)
         label_t = torch.tensor(label, dtype=torch.int64)
         out: tuple = (clip_t, label_t)
-        if self.return_fall_map:
+        if self._map_channels is not None:
+            out += (torch.from_numpy(np.ascontiguousarray(meta.scene_map[list(self._map_channels)])),)
+        elif self.return_fall_map:
             out += (torch.from_numpy(meta.fall_map),)
         if self.return_meta:
             meta.seed = tuple(self.sample_seed(index))

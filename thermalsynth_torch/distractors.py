@@ -703,7 +703,7 @@ def _groups_at(d: Distractor, scene, k: int, dt: float) -> list[tuple[Part, ...]
 
 def _frame_layers(params: DistractorParams, scene, k: int, occlusion: np.ndarray,
                   person_mask: np.ndarray | None, person_depth_m: np.ndarray | None):
-    """Per group, far first: the parts' (slices, visible coverage, contrast) and the group's box."""
+    """Per group, far first: its object's kind and its parts' (slices, visible coverage, contrast)."""
     h, w = scene.frame_size
     groups = []
     for d in params.items:
@@ -720,9 +720,9 @@ def _frame_layers(params: DistractorParams, scene, k: int, occlusion: np.ndarray
                 layers.append((sl, cov, part.contrast))
             if layers:
                 depth = min(p.depth for p in g)
-                groups.append((depth, layers))
+                groups.append((depth, d.kind, layers))
     groups.sort(key=lambda x: -x[0])
-    return [layers for _, layers in groups]
+    return [(kind, layers) for _, kind, layers in groups]
 
 
 def _local_level(frame: np.ndarray, layers) -> float:
@@ -754,7 +754,8 @@ def _check_frames(frames: np.ndarray, params: DistractorParams, scene) -> np.nda
 
 
 def draw_distractors(frames: np.ndarray, params: DistractorParams, scene, occlusion: np.ndarray | None = None,
-                     person_mask: np.ndarray | None = None, person_depth_m: np.ndarray | None = None) -> np.ndarray:
+                     person_mask: np.ndarray | None = None, person_depth_m: np.ndarray | None = None,
+                     return_masks: bool = False) -> np.ndarray | tuple[np.ndarray, dict[str, np.ndarray]]:
     """``frames`` (T, H, W), 8-bit levels, with the distractors drawn: a new
     float32 array clipped to [0, 255] (the input when there are none, copied).
 
@@ -762,20 +763,31 @@ def draw_distractors(frames: np.ndarray, params: DistractorParams, scene, occlus
     background level of the input frame (module docstring); ``occlusion``
     bool (H, W) hides them (default ``scene.occlusion_mask``); ``person_mask``
     (T, H, W) in [0, 1] with ``person_depth_m`` (T,) camera depth of the person,
-    metres, hides the parts behind the person.
+    metres, hides the parts behind the person. With ``return_masks`` also
+    each drawn kind's visible coverage, ``{kind: (T, H, W) float32 in [0, 1]}``
+    (the largest over its parts; kinds with nothing in view left out), from the
+    same rasters: what :func:`distractor_mask` gives for all kinds together.
     """
     f = _check_frames(frames, params, scene)
     out = f.astype(np.float32, copy=True)
-    if not params.items:
-        return out
-    occ = scene.occlusion_mask if occlusion is None else np.asarray(occlusion, bool)
-    for k in range(params.n_frames):
-        src = f[k].astype(np.float32)
-        for layers in _frame_layers(params, scene, k, occ, person_mask, person_depth_m):
-            level = _local_level(src, layers)
-            for sl, cov, contrast in layers:
-                out[k][sl] = out[k][sl] * (1.0 - cov) + np.float32(level + contrast) * cov
-    return np.clip(out, 0.0, 255.0, out=out)
+    masks: dict[str, np.ndarray] = {}
+    if params.items:
+        occ = scene.occlusion_mask if occlusion is None else np.asarray(occlusion, bool)
+        for k in range(params.n_frames):
+            src = f[k].astype(np.float32)
+            for kind, layers in _frame_layers(params, scene, k, occ, person_mask, person_depth_m):
+                level = _local_level(src, layers)
+                m = None
+                if return_masks:
+                    m = masks.get(kind)
+                    if m is None:
+                        m = masks[kind] = np.zeros(f.shape, np.float32)
+                for sl, cov, contrast in layers:
+                    out[k][sl] = out[k][sl] * (1.0 - cov) + np.float32(level + contrast) * cov
+                    if m is not None:
+                        np.maximum(m[k][sl], cov, out=m[k][sl])
+        np.clip(out, 0.0, 255.0, out=out)
+    return (out, masks) if return_masks else out
 
 
 def distractor_mask(params: DistractorParams, scene, occlusion: np.ndarray | None = None,
@@ -785,7 +797,7 @@ def distractor_mask(params: DistractorParams, scene, occlusion: np.ndarray | Non
     out = np.zeros((params.n_frames, h, w), np.float32)
     occ = scene.occlusion_mask if occlusion is None else np.asarray(occlusion, bool)
     for k in range(params.n_frames):
-        for layers in _frame_layers(params, scene, k, occ, person_mask, person_depth_m):
+        for _, layers in _frame_layers(params, scene, k, occ, person_mask, person_depth_m):
             for sl, cov, _ in layers:
                 out[k][sl] = np.maximum(out[k][sl], cov)
     return out

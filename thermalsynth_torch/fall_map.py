@@ -13,12 +13,21 @@ cross-entropy, weighted by ``train.fall_map_weight``, is added to the
 label's cross-entropy. The head is used in training only: the saved model
 is the detector alone, and it scores clips as before.
 
-Pure functions (:func:`fall_map`, :func:`fall_map_targets`,
-:func:`fall_map_loss`, :func:`fall_map_tap`) and two thin modules
+The scene map generalises it: one channel per class of :data:`MAP_CLASSES`
+(the falling person, people not falling, and each kind of hard negative),
+each that thing's pixels in the crop, as the sample's geometry puts them
+there (:func:`scene_map`). ``train.fall_map_classes`` picks the channels
+the head predicts, one output each; ``[fall]`` (the default) is the fall
+map alone.
+
+Pure functions (:func:`fall_map`, :func:`scene_map`, :func:`map_channels`,
+:func:`fall_map_targets`, :func:`fall_map_loss`, :func:`fall_map_tap`) and two thin modules
 (:class:`FallMapHead`, :class:`WithFallMap`, the detector with the head, for
 DDP to wrap as one).
 """
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -32,6 +41,13 @@ TAP_FRACTION = 8
 """``train.fall_map_layer: auto`` reads the last module whose output is at
 least 1/8 of the input's height and width: fine enough to tell a head afloat
 from the waves next to it, deep enough to have seen them."""
+
+
+MAP_CLASSES = ("fall", "person", "gull", "floating", "boat", "glint")
+"""The channels of a sample's scene map (:func:`scene_map`): the falling
+person (the fall map), any person who is not falling (the person of a no-fall
+clip, bystanders), and the hard negatives of :mod:`~thermalsynth_torch.distractors`
+by kind. ``train.fall_map_classes`` picks the ones the head learns."""
 
 
 def fall_map(inside: np.ndarray | None, label: int, height: int, width: int) -> np.ndarray:
@@ -54,19 +70,70 @@ def fall_map(inside: np.ndarray | None, label: int, height: int, width: int) -> 
     return m.any(axis=0)
 
 
+def scene_map(fall: np.ndarray, crop_masks: dict[str, np.ndarray | None], height: int, width: int) -> np.ndarray:
+    """A sample's scene map: bool ``(len(MAP_CLASSES), height, width)``, channel
+    ``c`` True where class ``MAP_CLASSES[c]`` shows in the warped crop in
+    any frame. ``fall``: the fall map (:func:`fall_map`); ``crop_masks``: per
+    other class, its pixels in the crop, bool ``(T, height, width)`` (or None /
+    absent: nothing of it in view).
+
+    >>> m = np.zeros((2, 3, 4), bool); m[1, 0, 0] = True
+    >>> sm = scene_map(np.zeros((3, 4), bool), {"gull": m}, 3, 4)
+    >>> sm.shape, np.argwhere(sm).tolist()
+    ((6, 3, 4), [[2, 0, 0]])
+    """
+    unknown = set(crop_masks) - set(MAP_CLASSES[1:])
+    if unknown:
+        raise ValueError(f"scene_map: unknown classes {sorted(unknown)}; known: {', '.join(MAP_CLASSES[1:])}")
+    out = np.zeros((len(MAP_CLASSES), height, width), bool)
+    out[0] = fall
+    for c, name in enumerate(MAP_CLASSES[1:], start=1):
+        m = crop_masks.get(name)
+        if m is not None:
+            m = np.asarray(m, dtype=bool)
+            if m.ndim != 3 or m.shape[1:] != (height, width):
+                raise ValueError(f"scene_map: expected {name!r} crop pixels (T, {height}, {width}), got {m.shape}")
+            out[c] = m.any(axis=0)
+    return out
+
+
+def map_channels(classes: bool | Sequence[str], field: str = "return_fall_map") -> tuple[int, ...] | None:
+    """The scene-map channels (indices into :data:`MAP_CLASSES`) that ``classes``
+    names, in its order; None for a bool (False: no map; True: the fall map
+    alone, ``(H, W)``). Raises :class:`~thermalsynth_torch.config.ConfigError`
+    naming ``field`` for an unknown, repeated or empty list of names.
+
+    >>> map_channels(["fall", "gull"]), map_channels(True)
+    ((0, 2), None)
+    """
+    if isinstance(classes, bool):
+        return None
+    if isinstance(classes, str) or not isinstance(classes, Sequence):
+        raise ConfigError(f"{field}: expected True / False or a list of names of {', '.join(MAP_CLASSES)}, "
+                          f"got {classes!r}")
+    names = list(classes)
+    bad = [c for c in names if c not in MAP_CLASSES]
+    if bad or not names or len(set(names)) != len(names):
+        why = (f"unknown {bad}" if bad else "empty" if not names else "a name repeated")
+        raise ConfigError(f"{field}: {names!r}: {why}; expected distinct names of {', '.join(MAP_CLASSES)}")
+    return tuple(MAP_CLASSES.index(c) for c in names)
+
+
 def fall_map_targets(maps: Tensor, size: tuple[int, int]) -> Tensor:
-    """Fall maps ``(B, H, W)`` (bool or {0, 1}) -> targets ``(B, 1, h, w)``
-    float32 in {0, 1} on the head's grid ``size``: a cell is 1 where any of
-    the crop pixels it covers (adaptive max pooling) is."""
-    if maps.ndim != 3:
-        raise ValueError(f"fall_map_targets: expected maps (B, H, W), got {tuple(maps.shape)}")
-    return F.adaptive_max_pool2d(maps.to(torch.float32)[:, None], size)
+    """Fall maps ``(B, H, W)`` or scene maps ``(B, C, H, W)`` (bool or {0, 1})
+    -> targets ``(B, 1, h, w)`` or ``(B, C, h, w)`` float32 in {0, 1} on the
+    head's grid ``size``: a cell is 1 where any of the crop pixels it covers
+    (adaptive max pooling) is."""
+    if maps.ndim not in (3, 4):
+        raise ValueError(f"fall_map_targets: expected maps (B, H, W) or (B, C, H, W), got {tuple(maps.shape)}")
+    m = maps.to(torch.float32)
+    return F.adaptive_max_pool2d(m[:, None] if maps.ndim == 3 else m, size)
 
 
 def fall_map_loss(logits: Tensor, targets: Tensor, pos_weight: float) -> Tensor:
     """The fall map's binary cross-entropy, the mean over every cell of the
     batch, a person's cells weighted ``pos_weight`` (> 0) against the others.
-    ``logits`` and ``targets`` ``(B, 1, h, w)``."""
+    ``logits`` and ``targets`` ``(B, maps, h, w)``."""
     if logits.shape != targets.shape:
         raise ValueError(f"fall_map_loss: logits {tuple(logits.shape)} and targets {tuple(targets.shape)} differ")
     if not pos_weight > 0:
@@ -139,16 +206,20 @@ class FallMapHead(nn.Module):
     """A 1x1 convolution on the output of module ``layer`` of ``model``
     (read by a forward hook at each forward pass of the model that records
     gradients: a training pass, not validation or scoring): the fall map's
-    logits ``(B, 1, h, w)`` of the last such pass (:meth:`forward`).
+    logits ``(B, maps, h, w)`` of the last such pass (:meth:`forward`), one
+    channel per map (``train.fall_map_classes``: the fall's alone, 1, or
+    also those of :data:`MAP_CLASSES`' other things in the crop).
 
     The hook stays on ``model`` until :meth:`remove`: a ``copy.deepcopy`` of
     the model (an EMA copy) carries it too, and its passes would overwrite
     the features; remove the hook, or copy before the head is made."""
 
-    def __init__(self, model: nn.Module, layer: str, input_shape: tuple[int, int, int]) -> None:
+    def __init__(self, model: nn.Module, layer: str, input_shape: tuple[int, int, int], maps: int = 1) -> None:
         super().__init__()
+        if not (isinstance(maps, int) and maps >= 1):
+            raise ValueError(f"FallMapHead: maps must be an integer >= 1, got {maps!r}")
         self.layer, channels, self.size = fall_map_tap(model, layer, input_shape)
-        self.conv = nn.Conv2d(channels, 1, 1)
+        self.conv = nn.Conv2d(channels, maps, 1)
         self._features: Tensor | None = None
         # The hook holds a plain function, not the head: the model does not own its training head.
         store = self.__dict__
@@ -170,7 +241,7 @@ class FallMapHead(nn.Module):
 
 class WithFallMap(nn.Module):
     """The detector and its fall-map head as one module (what DDP wraps):
-    ``forward(x)`` -> ``(logits (B, classes), fall-map logits (B, 1, h, w))``."""
+    ``forward(x)`` -> ``(logits (B, classes), fall-map logits (B, maps, h, w))``."""
 
     def __init__(self, model: nn.Module, head: FallMapHead) -> None:
         super().__init__()
@@ -181,4 +252,5 @@ class WithFallMap(nn.Module):
         return logits, self.head()
 
 
-__all__ = ["FallMapHead", "WithFallMap", "fall_map", "fall_map_loss", "fall_map_tap", "fall_map_targets"]
+__all__ = ["MAP_CLASSES", "FallMapHead", "WithFallMap", "fall_map", "fall_map_loss", "fall_map_tap",
+           "fall_map_targets", "map_channels", "scene_map"]

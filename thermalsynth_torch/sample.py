@@ -34,7 +34,8 @@ from .crowd import (
 from .display import Appearance, ThermalConditions, agc_gain_factor, scene_relative_levels
 from .distractors import KINDS as DISTRACTOR_KINDS
 from .distractors import DistractorParams, draw_distractors
-from .fall_map import fall_map
+from .fall_map import MAP_CLASSES, fall_map
+from .fall_map import scene_map as scene_map_of
 from .motion import (
     FALL_KINDS,
     MotionClip,
@@ -703,6 +704,7 @@ class SampleMeta:
     distractors: dict[str, int] = dataclasses.field(default_factory=dict)
     phase: str = ""
     fall_map: np.ndarray | None = None
+    scene_map: np.ndarray | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """The fields as a dict that ``torch.utils.data.default_collate`` batches.
@@ -719,7 +721,9 @@ class SampleMeta:
         sensor draws (:class:`~thermalsynth_torch.sensor.SensorParams`; the
         identity when the sensor model is off). ``mannequin`` False, ``air_c``
         and ``water_c`` NaN unless ``people.preset`` is ``insulated``; ``phase``
-        ``""`` and ``fall_map`` all False without a fall.
+        ``""`` and ``fall_map`` all False without a fall; ``scene_map`` bool
+        (len(MAP_CLASSES), height, width) (:func:`~thermalsynth_torch.fall_map.scene_map`;
+        all False where the sample was made without it).
         """
         t = self.mask.shape[0]
         geom = self.person_geometry
@@ -742,11 +746,30 @@ class SampleMeta:
             "sensor": (self.sensor or SensorParams.identity(t)).as_dict(),
             "mannequin": bool(self.mannequin), "air_c": float(self.air_c), "water_c": float(self.water_c),
             "n_bystanders": int(self.n_bystanders), "phase": self.phase, "fall_map": self.fall_map,
+            "scene_map": self.scene_map if self.scene_map is not None or self.fall_map is None
+            else np.zeros((len(MAP_CLASSES), *self.fall_map.shape), bool),
             "distractors": {k: int(self.distractors.get(k, 0)) for k in DISTRACTOR_KINDS},
         }
 
 
 _BODY_KEYS = tuple(f.name for f in dataclasses.fields(Phenotype))
+
+
+def _scene_crop_masks(st: WorkerState, cfg: Config, label: int, inside: np.ndarray | None,
+                      layers: PersonLayers | None, drawn: PersonLayers | None,
+                      distractor_masks: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The crop pixels of a scene map's other classes (:data:`~.fall_map.MAP_CLASSES`):
+    the person who is not falling (a no-fall clip's main person, every
+    bystander; warped like :func:`water_mask`) and each distractor kind's coverage."""
+    out = {kind: _warp_frames(m, st, cfg) > 0.5 for kind, m in distractor_masks.items()}
+    person = inside if label == 0 else None
+    if drawn is not None and drawn is not layers:
+        # bystanders: the crowd's pixels whose part ids are past the main person's (crowd_layers)
+        others = _warp_frames((drawn.part >= len(PARTS)).astype(np.float32), st, cfg) > 0.5
+        person = others if person is None else person | others
+    if person is not None:
+        out["person"] = person
+    return out
 
 
 def _mask_box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
@@ -839,20 +862,22 @@ def _draw_person(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: i
 
 
 def render_sample(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: int, keep_full: bool = False,
-                  split_id: int = 0):
+                  split_id: int = 0, scene_map: bool = True):
     """One clip (:func:`render_sample_steps`, its bodies skinned as they are asked for)."""
-    return run_now(st.body, render_sample_steps(cfg, st, rng, seed, keep_full, split_id))
+    return run_now(st.body, render_sample_steps(cfg, st, rng, seed, keep_full, split_id, scene_map))
 
 
 def render_sample_steps(cfg: Config, st: WorkerState, rng: np.random.Generator, seed: int, keep_full: bool = False,
-                        split_id: int = 0) -> Steps[tuple]:
+                        split_id: int = 0, scene_map: bool = True) -> Steps[tuple]:
     """One clip, as steps (:mod:`.blocks`; :func:`render_sample` runs them):
     ``(clip float32 (T, H_out, W_out) in [0, 1], label, meta)`` with ``meta``
     a :class:`SampleMeta`; with ``keep_full`` also the full composite frames
     (T, H, W), 8-bit levels. ``seed``: the sample's index
     (>= 0; the dataset passes it), which seeds the post-processing and, with
     ``people.body_pool``, picks the body pool's generation; ``split_id``: the
-    split (``dataset.SPLITS``) whose pool the bodies come from.
+    split (``dataset.SPLITS``) whose pool the bodies come from; ``scene_map``:
+    fill ``meta.scene_map`` (:func:`~thermalsynth_torch.fall_map.scene_map`;
+    False leaves it None and skips its warps: the sample is the same).
 
     Label rule: 1 when the person's centre of mass has left the quay in some
     frame (:func:`~thermalsynth_torch.motion.has_left_quay`: beyond the edge
@@ -940,15 +965,17 @@ def render_sample_steps(cfg: Config, st: WorkerState, rng: np.random.Generator, 
         # Drawn last, from a generator of its own, so that switching the sensor
         # model on or off leaves every other draw of the sample as it was.
         sensor = SensorParams.sample(np.random.default_rng(int(rng.integers(2**63))), cfg.sensor, t)
-    distractors = None
+    distractors, distractor_masks = None, {}
     if cfg.distractors.active:
         # Hard negatives (gulls, floating objects, boats, glints) from a generator of their own, after the
         # sensor's draw: switching them on leaves the person, the label and the sensor as they were.
         distractors = DistractorParams.sample(np.random.default_rng(int(rng.integers(2**63))), cfg.distractors,
                                               st.scene, t, cfg.motion.frame_interval_s, occlusion=occlusion)
         depth = None if geom is None else st.scene.camera.project(geom.com_world)[1]
-        comp_np = draw_distractors(comp_np, distractors, st.scene, occlusion=occlusion,
-                                   person_mask=None if drawn is None else drawn.mask, person_depth_m=depth)
+        drawn_d = draw_distractors(comp_np, distractors, st.scene, occlusion=occlusion,
+                                   person_mask=None if drawn is None else drawn.mask, person_depth_m=depth,
+                                   return_masks=scene_map)
+        comp_np, distractor_masks = drawn_d if scene_map else (drawn_d, {})
     clip = warp_clip(comp_np, st, cfg, sensor)
     timer.lap("warp")
     meta = SampleMeta(label=label, kind="empty" if person is None else person.kind, background_id=bg.clip_id,
@@ -958,6 +985,10 @@ def render_sample_steps(cfg: Config, st: WorkerState, rng: np.random.Generator, 
                       air_c=math.nan if cond is None else cond.air_c,
                       water_c=math.nan if cond is None else cond.water_c,
                       fall_map=fall_map(inside, label, cfg.warp.height, cfg.warp.width))
+    if scene_map:
+        meta.scene_map = scene_map_of(meta.fall_map, _scene_crop_masks(st, cfg, label, inside, layers, drawn,
+                                                                       distractor_masks),
+                                      cfg.warp.height, cfg.warp.width)
     meta.n_bystanders = max(len(crowd) - 1, 0)
     if distractors is not None:
         meta.distractors = distractors.counts()

@@ -33,7 +33,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -88,11 +88,13 @@ class ClipStream(ThermalSynthDataset):
     can also be a whole split on one rank. ``block`` is the loader's batch
     size; ``start_batch`` restarts the rank's batch sequence (mid-epoch resume).
     With ``fall_map`` it yields ``(clip, label, index, fall_map)``
-    (``train.fall_map_weight``; :mod:`~thermalsynth_torch.fall_map`).
+    (``train.fall_map_weight``; :mod:`~thermalsynth_torch.fall_map`): the
+    fall map, or a list of scene-map classes (``train.fall_map_classes``)
+    for those channels of the scene map.
     """
 
     def __init__(self, config: Config, split: str, num_samples: int, block: int, rank: int = 0, world: int = 1,
-                 epoch: int = 0, start_batch: int = 0, fall_map: bool = False) -> None:
+                 epoch: int = 0, start_batch: int = 0, fall_map: bool | Sequence[str] = False) -> None:
         super().__init__(config, split=split, num_samples=num_samples, block=block, epoch=epoch,
                          start_batch=start_batch, rank=rank, world=world, return_fall_map=fall_map)
 
@@ -568,7 +570,8 @@ class Trainer:
         trained: nn.Module = self.model
         if tc.fall_map_weight > 0:
             self.fall_map_head = FallMapHead(self.model, tc.fall_map_layer,
-                                             (cfg.clip.n_frames, cfg.warp.height, cfg.warp.width)).to(d.device)
+                                             (cfg.clip.n_frames, cfg.warp.height, cfg.warp.width),
+                                             maps=len(tc.fall_map_classes)).to(d.device)
             trained = WithFallMap(self.model, self.fall_map_head)
         self.opt = make_optimizer(trained, tc)
         self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp and d.device.type == "cuda")
@@ -617,6 +620,11 @@ class Trainer:
                 raise SetupError("--resume: the checkpoint was trained without the fall-map head "
                                  f"(train.fall_map_weight 0); this run has train.fall_map_weight="
                                  f"{tc.fall_map_weight}: resume with the checkpoint's own setting")
+            ck_classes = tuple(ck.get("fall_map_classes") or ("fall",))  # checkpoints before the option: the fall's
+            if ck_classes != tuple(tc.fall_map_classes):
+                raise SetupError(f"--resume: the checkpoint's fall-map head predicts {list(ck_classes)}, this run's "
+                                 f"train.fall_map_classes is {list(tc.fall_map_classes)}: resume with the "
+                                 "checkpoint's own setting")
             if ck.get("fall_map_layer") != self.fall_map_head.layer:
                 raise SetupError(f"--resume: the checkpoint's fall-map head reads {ck.get('fall_map_layer')!r}, "
                                  f"this run's train.fall_map_layer gives {self.fall_map_head.layer!r}: resume with "
@@ -655,6 +663,7 @@ class Trainer:
             fields.update({"optimizer": self.opt.state_dict(),
                            "fall_map_head": None if self.fall_map_head is None else self.fall_map_head.state_dict(),
                            "fall_map_layer": None if self.fall_map_head is None else self.fall_map_head.layer,
+                           "fall_map_classes": None if self.fall_map_head is None else list(self.tc.fall_map_classes),
                            "scaler": self.scaler.state_dict() if self.scaler.is_enabled() else None,
                            "position": dataclasses.asdict(self.pos)})
         return checkpoint_dict(kind, self.model.backbone, self.tc.model, self.tc.num_classes,
@@ -869,7 +878,7 @@ class Trainer:
         steps (in clips of every rank) of which ``done_steps`` are done."""
         d, tc = self.d, self.tc
         stream = ClipStream(self.cfg, "train", self.cfg.dataset.epoch_size, tc.batch_size, d.rank, d.world,
-                            epoch=self.pos.epoch, start_batch=start_batch, fall_map=self.fall_map_head is not None)
+                            epoch=self.pos.epoch, start_batch=start_batch, fall_map=self._map_request())
         self.net.train()
         per_step = tc.batch_size * d.world
         return stream, progress(total=total_steps * per_step, desc=desc, main=d.main, initial=done_steps * per_step)
@@ -885,8 +894,17 @@ class Trainer:
         function of seed, epoch, pass and rank only)."""
         return torch.randperm(n, generator=seeded_generator(self.cfg.seed, self.pos.epoch, p, self.d.rank))
 
+    def _map_request(self) -> bool | list[str]:
+        """What the stream yields for the head: nothing, the fall map, or the scene-map channels
+        of ``train.fall_map_classes`` (the fall map alone stays the fall map, as before the option)."""
+        if self.fall_map_head is None:
+            return False
+        classes = list(self.tc.fall_map_classes)
+        return True if classes == ["fall"] else classes
+
     def _fall_map_targets(self, fmap: list[Tensor]) -> Tensor | None:
-        """A loader batch's fall maps (B, H, W) on the head's grid (B, 1, h, w); None without the head."""
+        """A loader batch's fall maps (B, H, W), or scene-map channels (B, C, H, W), on the head's
+        grid (B, C, h, w); None without the head."""
         if self.fall_map_head is None:
             return None
         return fall_map_targets(fmap[0], self.fall_map_head.size)
