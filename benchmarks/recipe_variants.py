@@ -222,8 +222,14 @@ def scene_maps(cfg: Config, args: argparse.Namespace, sets: dict) -> np.ndarray:
     from ``--cache`` (``train_scene_map.npy``) or made by generating the training clips again,
     which must give the same clips (the scene map draws nothing)."""
     path = None if args.cache is None else args.cache / "train_scene_map.npy"
+    w = sets["train"][0].shape[-1]
     if path is not None and path.exists():
-        return np.load(path)
+        packed = np.load(path)
+        if packed.shape[:2] != (args.train, len(MAP_CLASSES)) or not np.array_equal(
+                np.unpackbits(packed[:, 0], axis=-1, count=w).astype(bool), sets["train"][3]):
+            raise SystemExit(f"--cache {args.cache}: {path.name} holds {packed.shape[:2]} maps that are not the "
+                             f"{args.train} training clips' x {len(MAP_CLASSES)} classes: delete it to make them again")
+        return packed
     t0 = time.perf_counter()
     x, y, _, maps = generate(cfg, "train", args.train, scene_maps=True)
     if not (np.array_equal(x, sets["train"][0]) and np.array_equal(y, sets["train"][1])
@@ -234,7 +240,9 @@ def scene_maps(cfg: Config, args: argparse.Namespace, sets: dict) -> np.ndarray:
     print(f"generated the scene maps of {args.train} training clips in {time.perf_counter() - t0:.0f} s "
           "(the same clips as without)", flush=True)
     if path is not None:
-        np.save(path, packed)
+        tmp = path.with_name(path.stem + ".tmp.npy")
+        np.save(tmp, packed)
+        os.replace(tmp, path)  # an interrupted run leaves no half-written cache
     return packed
 
 

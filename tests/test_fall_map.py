@@ -215,6 +215,29 @@ def test_dataset_scene_map_marks_people_and_hard_negatives_where_they_are():
     assert all(shown[c] > 0 for c in ("fall", "person", "gull", "floating", "glint")), shown
 
 
+def test_a_hard_negative_channel_holds_the_pixels_the_object_changes():
+    # The same samples with the gulls and without (their draws are their own generator's; the sensor model,
+    # whose JPEG would spread a change over its blocks, off): every pixel a gull changes by more than 12 levels
+    # lies in the gull channel or next to it, and a gull that shows has a channel.
+    ov = ["sensor.enabled=false", "distractors.floating_probability=0", "distractors.boat_probability=0",
+          "distractors.glint_probability=0"]
+    on = ThermalSynthDataset(load_config("quick", ov + ["distractors.gull_probability=1"]), split="val",
+                             num_samples=16, return_fall_map=["gull"])
+    off = ThermalSynthDataset(load_config("quick", ov + ["distractors.gull_probability=0"]), split="val",
+                              num_samples=16)
+    import cv2
+
+    shown = 0
+    for i in range(16):
+        clip, _, gull = on.sample(i)
+        changed = ((clip - off.sample(i)[0]).abs() * 255 > 12).any(dim=0).numpy()
+        near = cv2.dilate(gull[0].numpy().astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+        if changed.any():
+            shown += 1
+            assert gull.any() and (changed & ~near).sum() <= max(2, 0.05 * changed.sum()), i
+    assert shown >= 4
+
+
 def test_config_validates_the_fall_map_fields():
     tc = load_config(None, ["train.fall_map_weight=0.5", "train.fall_map_pos_weight=3"]).train
     assert (tc.fall_map_weight, tc.fall_map_pos_weight, tc.fall_map_layer) == (0.5, 3.0, "auto")

@@ -787,6 +787,7 @@ def draw_distractors(frames: np.ndarray, params: DistractorParams, scene, occlus
                     if m is not None:
                         np.maximum(m[k][sl], cov, out=m[k][sl])
         np.clip(out, 0.0, 255.0, out=out)
+        masks = {kind: m for kind, m in masks.items() if m.any()}  # hidden whole (occluders, the person)
     return (out, masks) if return_masks else out
 
 

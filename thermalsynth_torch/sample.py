@@ -755,13 +755,22 @@ class SampleMeta:
 _BODY_KEYS = tuple(f.name for f in dataclasses.fields(Phenotype))
 
 
+DISTRACTOR_MAP_COVERAGE = 0.1
+"""A crop pixel is in a hard negative's scene-map channel where the object's
+warped coverage exceeds this share of it: a far gull covers no pixel by
+half, nor by a quarter, yet changes the crop by 20-30 levels (contrasts of
+100 levels and more); at a tenth the channel holds every pixel such a gull
+changes by more than 12 levels (tested)."""
+
+
 def _scene_crop_masks(st: WorkerState, cfg: Config, label: int, inside: np.ndarray | None,
                       layers: PersonLayers | None, drawn: PersonLayers | None,
                       distractor_masks: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """The crop pixels of a scene map's other classes (:data:`~.fall_map.MAP_CLASSES`):
     the person who is not falling (a no-fall clip's main person, every
-    bystander; warped like :func:`water_mask`) and each distractor kind's coverage."""
-    out = {kind: _warp_frames(m, st, cfg) > 0.5 for kind, m in distractor_masks.items()}
+    bystander; warped like :func:`water_mask`) and each distractor kind's coverage
+    (above :data:`DISTRACTOR_MAP_COVERAGE`)."""
+    out = {kind: _warp_frames(m, st, cfg) > DISTRACTOR_MAP_COVERAGE for kind, m in distractor_masks.items()}
     person = inside if label == 0 else None
     if drawn is not None and drawn is not layers:
         # bystanders: the crowd's pixels whose part ids are past the main person's (crowd_layers)

@@ -255,7 +255,7 @@ class ReplayStore:
 
     def add(self, x: Tensor, y: Tensor, idx: Tensor, target: Tensor | None = None) -> None:
         """Keep a batch: ``x`` uint8 (B, T, H, W), labels and sample indices (B,),
-        and the fall-map targets (B, 1, h, w) in {0, 1} where the run has them
+        and the fall-map targets (B, C, h, w) in {0, 1} where the run has them
         (kept as bool: on the head's grid, a few hundred bytes a clip)."""
         b = len(y)
         if self.n + b > self.capacity:
