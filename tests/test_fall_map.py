@@ -194,6 +194,7 @@ def test_dataset_scene_map_marks_people_and_hard_negatives_where_they_are():
     ds = ThermalSynthDataset(cfg, split="val", return_fall_map=list(MAP_CLASSES), return_meta=True, num_samples=n)
     plain = ThermalSynthDataset(cfg, split="val", num_samples=n)
     two = ThermalSynthDataset(cfg, split="val", return_fall_map=["gull", "fall"], num_samples=n)
+    fall_only = ThermalSynthDataset(cfg, split="val", return_fall_map=["fall"], num_samples=n)
     wc = cfg.warp
     shown = {c: 0 for c in MAP_CLASSES}
     for i in range(n):
@@ -202,6 +203,7 @@ def test_dataset_scene_map_marks_people_and_hard_negatives_where_they_are():
         assert sm.dtype == torch.bool and sm.shape == (len(MAP_CLASSES), wc.height, wc.width)
         assert np.array_equal(sm[0].numpy(), meta["fall_map"]) and np.array_equal(meta["scene_map"], sm.numpy())
         assert torch.equal(two.sample(i)[2], sm[[2, 0]])  # the channels asked for, in that order
+        assert torch.equal(fall_only.sample(i)[2], sm[[0]])  # made without the scene map's other channels
         warped = water_warp_opencv(meta["mask"].astype(np.float32), wc.polygon, wc.height, wc.width) > 0.5
         if int(label) == 0 and meta["n_bystanders"] == 0:
             # a person who does not fall: its own pixels in the crop, and nothing else is a person

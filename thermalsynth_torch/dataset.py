@@ -54,7 +54,7 @@ from torch.utils.data import IterableDataset, get_worker_info
 from .backgrounds import check_source
 from .blocks import run_in_order
 from .config import Config, ConfigError, config_from_dict, load_config
-from .fall_map import map_channels
+from .fall_map import MAP_CLASSES, map_channels
 from .sample import render_sample, render_sample_steps
 from .worker import WorkerState
 
@@ -62,6 +62,10 @@ SPLITS = {"train": 0, "val": 1, "test": 2}
 
 MAX_AUTO_EPOCH_WORKERS = 256
 """Loader workers per process that ``auto_epoch`` can count passes for."""
+
+
+FALL_CHANNEL = (MAP_CLASSES.index("fall"),)
+"""``map_channels(["fall"])``: the scene map's fall channel alone, which is the fall map."""
 
 
 def _dist_rank_world() -> tuple[int, int]:
@@ -161,7 +165,8 @@ class ThermalSynthDataset(IterableDataset):
         self.return_meta = return_meta
         self.return_fall_map = return_fall_map
         self._map_channels = map_channels(return_fall_map)
-        self._scene_map = self._map_channels is not None or return_meta  # else its warps are skipped
+        # the scene map's warps only where something reads more of it than the fall map, its channel 0
+        self._scene_map = return_meta or self._map_channels not in (None, FALL_CHANNEL)
         self.block = block
         self.rank, self.world = rank, world
         self.auto_epoch = auto_epoch
@@ -289,7 +294,9 @@ class ThermalSynthDataset(IterableDataset):
         clip_t = torch.from_numpy(clip)
         label_t = torch.tensor(label, dtype=torch.int64)
         out: tuple = (clip_t, label_t)
-        if self._map_channels is not None:
+        if self._map_channels == FALL_CHANNEL:
+            out += (torch.from_numpy(meta.fall_map[None]),)  # the scene map's channel 0, made or not
+        elif self._map_channels is not None:
             out += (torch.from_numpy(np.ascontiguousarray(meta.scene_map[list(self._map_channels)])),)
         elif self.return_fall_map:
             out += (torch.from_numpy(meta.fall_map),)

@@ -895,12 +895,9 @@ class Trainer:
         return torch.randperm(n, generator=seeded_generator(self.cfg.seed, self.pos.epoch, p, self.d.rank))
 
     def _map_request(self) -> bool | list[str]:
-        """What the stream yields for the head: nothing, the fall map, or the scene-map channels
-        of ``train.fall_map_classes`` (the fall map alone stays the fall map, as before the option)."""
-        if self.fall_map_head is None:
-            return False
-        classes = list(self.tc.fall_map_classes)
-        return True if classes == ["fall"] else classes
+        """What the stream yields for the head: nothing, or the scene-map channels of
+        ``train.fall_map_classes`` (``[fall]``: the fall map, without the scene map's work)."""
+        return False if self.fall_map_head is None else list(self.tc.fall_map_classes)
 
     def _fall_map_targets(self, fmap: list[Tensor]) -> Tensor | None:
         """A loader batch's fall maps (B, H, W), or scene-map channels (B, C, H, W), on the head's
