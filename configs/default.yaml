@@ -40,6 +40,7 @@ background:
   frame_interval_s: 0.04    # consecutive 25 FPS frames, as the real test sets (the paper's medians: 1 s)
   seed: 0
   look: measured            # procedural water covering the measured real range (docs/backgrounds.md)
+  scene_reflection: [0.25, 1.5]  # the far scene mirrored on the water, x Fresnel (docs/backgrounds.md, "The mirrored far scene")
   reuse: 1                  # a background draw per sample; 4 makes clips 0.74-0.84x the time, real-frame scores within the seeds' spread (README, "Backgrounds", "Sharing a background")
   disjoint_splits: true     # train, val and test draw from their own thirds of n_clips: no test background is ever trained on (with a shared draw 46 of the quick run's 2,000 test clips had a training clip's background)
   mix: []

@@ -108,6 +108,7 @@ background:
   disjoint_splits: true    # train, validation and test from their own thirds: test backgrounds never trained on
   frame_interval_s: 0.04
   look: measured
+  scene_reflection: [0.25, 1.5]
 people:
   preset: insulated
   contrast_range: [0.5, 2.0]

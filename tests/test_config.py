@@ -13,6 +13,7 @@ DEFAULT_YAML_CHANGES = {
     ("shader", "display"): "agc",
     ("background", "frame_interval_s"): 0.04,
     ("background", "look"): "measured",
+    ("background", "scene_reflection"): (0.25, 1.5),
     ("background", "n_clips"): 1000000,
     ("background", "disjoint_splits"): True,
     ("people", "preset"): "insulated",

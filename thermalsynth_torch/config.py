@@ -112,6 +112,10 @@ class BackgroundConfig:
                    doc="procedural water look: v1 (the generator tuned by eye on four frames, the paper presets) or "
                        "measured (finer chop, point glints, broken contour glints: covers the measured real range, "
                        "docs/backgrounds.md)")
+    scene_reflection: tuple = _f((0.0, 0.0), range=True, ge=0.0, le=2.0,
+                                 doc="procedural: strength range of the far scene mirrored on the water, drawn per "
+                                     "clip (1 = water's Fresnel reflectance at 10 um at each pixel's viewing angle, "
+                                     "20 % near to 70 % far; [0, 0]: none, every clip as before)")
     mix: tuple = _f((), mix=True,
                     doc="for source: mixed, a list of [source, weight] (procedural) or [source, weight, path] "
                         "(folder, stills, ltd): the share of clips each gives is its weight over the sum")

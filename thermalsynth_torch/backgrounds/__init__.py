@@ -35,7 +35,8 @@ def _make_one(bg, source: str, path: str | None, n_frames: int, frame_size: tupl
         from .procedural import ProceduralHarbourSource, ProceduralParams
 
         return ProceduralHarbourSource(n_clips=bg.n_clips, frame_size=frame_size, seed=bg.seed, n_frames=n_frames,
-                                       params=ProceduralParams(dt_s=bg.frame_interval_s, look=bg.look))
+                                       params=ProceduralParams(dt_s=bg.frame_interval_s, look=bg.look,
+                                                               scene_reflection=tuple(bg.scene_reflection)))
     if source in ("folder", "stills"):
         from .folder import ImageFolderSource
 

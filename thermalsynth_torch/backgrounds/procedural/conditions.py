@@ -11,7 +11,9 @@ import math
 
 import numpy as np
 
-__all__ = ["ProceduralParams", "HarbourConditions", "sample_conditions", "Look", "sample_look", "MeasuredLook", "LOOKS"]
+__all__ = ["ProceduralParams", "HarbourConditions", "sample_conditions", "Look", "sample_look", "MeasuredLook",
+           "MirrorLook",
+           "LOOKS"]
 
 _LTD_START = _dt.datetime(2020, 5, 14)  # first LTD recording day
 LOOKS = ("v1", "measured")
@@ -48,6 +50,10 @@ class ProceduralParams:
             wave texture, per-frame glint flicker). ``"v1"`` draws exactly the
             numbers it always drew; ``"measured"`` takes extra draws only
             after all of v1's.
+        scene_reflection: range of the strength of the mirrored far scene on
+            the water (0 = none, 1 = the Fresnel reflectance of water at 10 um
+            at each pixel's viewing angle; :class:`MirrorLook`). ``(0, 0)``
+            (the default) draws nothing and leaves every clip as before.
     """
 
     asphalt_level: tuple[float, float] = (86.0, 116.0)
@@ -66,10 +72,14 @@ class ProceduralParams:
     gain: tuple[float, float] = (0.92, 1.08)
     offset: tuple[float, float] = (-6.0, 6.0)
     look: str = "v1"
+    scene_reflection: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         if self.look not in LOOKS:
             raise ValueError(f"look must be one of {LOOKS}, got {self.look!r}")
+        lo, hi = self.scene_reflection
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= hi <= 2.0):
+            raise ValueError(f"scene_reflection must be [lo, hi] with 0 <= lo <= hi <= 2, got {self.scene_reflection}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -265,4 +275,46 @@ class MeasuredLook:
             speck_z=_u(rng, (1.64, 2.58)),
             speck_amp=_u(rng, (15.0, 70.0)) * calm,
             far_boost=_u(rng, (0.0, 0.8)),
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class MirrorLook:
+    """Per-clip draws of the mirrored far scene (``ProceduralParams.scene_reflection``),
+    taken after every other draw of the clip so that clips without it stay
+    bit-identical.
+
+    Why (docs/backgrounds.md, "The mirrored far scene"): water at 10 um
+    reflects 20 % of the scene at the near edge of the crop (77 degrees from
+    the normal) and 70 % at its far edge (87 degrees), so the far water of the
+    real frames shows the buildings across the harbour broken into horizontal
+    bright dashes by the waves; without it a detector trained on procedural
+    water has never seen bright static structure on dark water that is not a
+    body.
+
+    Attributes:
+        strength: multiplier of the Fresnel reflectance (``scene_reflection`` range).
+        disp_px: rows the reflected ray moves per unit along-view facet slope,
+            px: a facet tilted by ``d`` radians turns the ray by ``2 d``, about
+            ``2 f d`` rows (``f`` ~ 1000 px): log-uniform 1..8 px (a harbour
+            mirror-calm to choppy) times ``1 + water_tex / 8`` (rougher water,
+            steeper facets): 1..9 px on the calmest water, 4..33 on the roughest.
+        disp_x_px: the same across the view, columns: 0.3..1 of ``disp_px``.
+        blur_px: ``(x, y)`` blur of the mirrored scene, px (the facets a pixel
+            averages over): 1..6 across, 0.5..4 along.
+    """
+
+    strength: float
+    disp_px: float
+    disp_x_px: float
+    blur_px: tuple[float, float]
+
+    @classmethod
+    def sample(cls, rng: np.random.Generator, prm: ProceduralParams, look: Look) -> MirrorLook:
+        disp = math.exp(_u(rng, (0.0, math.log(8.0)))) * (1.0 + look.water_tex / 8.0)
+        return cls(
+            strength=_u(rng, prm.scene_reflection),
+            disp_px=disp,
+            disp_x_px=disp * _u(rng, (0.3, 1.0)),
+            blur_px=(_u(rng, (1.0, 6.0)), _u(rng, (0.5, 4.0))),
         )

@@ -6,14 +6,29 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from ...camera import focal_from_hfov
 from ..base import BackgroundClip
-from .conditions import HarbourConditions, MeasuredLook, ProceduralParams, sample_conditions, sample_look
+from .conditions import HarbourConditions, MeasuredLook, MirrorLook, ProceduralParams, sample_conditions, sample_look
 from .drawing import draw_far_band, draw_pole, draw_quay, draw_wall, overlays, surface_grain
 from .geometry import REF_H, REF_W, HarbourGeometry, layout
 from .noise import sensor_noise
-from .water import near_std, point_glints, ripples, sample_waves, specular_glint, water_static, wave_texture
+from .water import (
+    mirrored_scene,
+    near_std,
+    point_glints,
+    ripples,
+    sample_waves,
+    scene_mirror,
+    scene_reflection,
+    specular_glint,
+    water_static,
+    wave_texture,
+)
 
-__all__ = ["procedural_harbour", "ProceduralHarbourSource"]
+__all__ = ["procedural_harbour", "ProceduralHarbourSource", "LTD_HFOV_DEG"]
+
+#: Horizontal field of view of the LTD camera, degrees (paper, Table 1).
+LTD_HFOV_DEG = 21.7
 
 
 def procedural_harbour(
@@ -57,6 +72,8 @@ def procedural_harbour(
     draw_quay(rng, img, lay, geo, look)
     draw_wall(rng, img, lay, look)
     img[: max(1, int(round(geo.top_bar_height)))] = look.top_bar
+    # What the water mirrors: the scene above it before the near overlays (pole, wires) are drawn.
+    mirror_src = img[: int(np.ceil(geo.water_top_y))].copy() if prm.scene_reflection[1] > 0.0 else None
     pole_cover = draw_pole(rng, img, geo, look)
     a_ov, v_ov = overlays(rng, geo, look)
     water_base, streak_w = water_static(rng, lay, look)
@@ -84,6 +101,14 @@ def procedural_harbour(
     if meas is not None:  # a stronger near-to-far level change, same shape as water_static's
         far = look.water_far * np.exp(-lay.water_far / look.water_far_len)
         water_base = water_base + (meas.far_boost * far).astype(np.float32)
+    mirror = None
+    if mirror_src is not None:  # its draws come after all others (clips without it stay bit-identical)
+        ml = MirrorLook.sample(rng, prm, look)
+        # the reference camera's pixels are square: its focal length in rows scales with the frame height
+        focal = focal_from_hfov(REF_W, LTD_HFOV_DEG) * (h / REF_H)
+        mirror = scene_mirror(mirror_src, lay, geo.water_top_y, geo.horizon_y, focal, look.sky,
+                              geo.top_bar_height, ml.strength, ml.disp_px, ml.disp_x_px, ml.blur_px, waves.resolved)
+    row_mean = None
     out = np.empty((n_frames, h, w), np.uint8)
     white = None
     for t in range(n_frames):
@@ -92,13 +117,20 @@ def procedural_harbour(
         tex = tex0 if t == 0 else wave_texture(waves, lay, t * prm.dt_s)
         streak, chop, white = ripples(frng, lay, white, prm.dt_s)
         if meas is None:
-            tex = tex * tex_scale + streak * streak_amp + chop * chop_amp
+            wave, chop_lv = tex * tex_scale, chop * chop_amp
+            tex = wave + streak * streak_amp + chop_lv
             glint = specular_glint(tex * (1.0 / look.water_tex), look)
         else:
-            tex = (tex * (tex_scale * np.float32(meas.wave_gain)) + streak * streak_amp
-                   + chop * (chop_amp * np.float32(meas.chop_gain)))
+            wave = tex * (tex_scale * np.float32(meas.wave_gain))
+            chop_lv = chop * (chop_amp * np.float32(meas.chop_gain))
+            tex = wave + streak * streak_amp + chop_lv
             glint = specular_glint(tex * (1.0 / look.water_tex), look) * (chop > np.float32(meas.glint_break))
             glint += point_glints(white, lay, meas.speck_z, meas.speck_amp)
+        if mirror is not None:
+            # Only the facets a pixel resolves move the mirrored scene; the rest blur it (mirror.source_wide).
+            seen = mirrored_scene(mirror, (wave + chop_lv) * (1.0 / look.water_tex), chop * waves.resolved)
+            refl, row_mean = scene_reflection(mirror, seen, row_mean)
+            glint = glint + refl
         water = (water_base + tex + glint) * (1.0 - a_w) + v_w
         frame = static + sensor_noise(frng, (h, w), look.noise, look.noise_corr)
         frame.ravel()[idx] += water * g_w + bias - static.ravel()[idx]

@@ -16,7 +16,8 @@ from .geometry import Layout
 from .noise import smooth_noise
 
 __all__ = ["Waves", "sample_waves", "wave_texture", "ripples", "water_static", "specular_glint", "point_glints",
-           "near_std"]
+           "near_std", "WATER_INDEX_LWIR", "fresnel_reflectance", "SceneMirror", "scene_mirror", "mirrored_scene",
+           "scene_reflection", "MIRROR_MEAN_ROWS"]
 
 _G = 9.81  # m/s^2, deep-water dispersion omega^2 = g k
 
@@ -174,3 +175,143 @@ def point_glints(white: np.ndarray, lay: Layout, z: float, amp: float) -> np.nda
     hot = np.clip((white - np.float32(z)) * np.float32(2.0), 0.0, 1.0)
     hot = cv2.GaussianBlur(hot, (0, 0), sigmaX=0.8, sigmaY=0.4)
     return hot.ravel()[lay.water_box_idx] * np.float32(2.0 * amp)
+
+
+# --------------------------------------------------------------------------- mirrored scene
+
+#: Complex refractive index of water near 10 um (Hale & Querry 1973: n = 1.218, k = 0.051),
+#: the middle of a microbolometer's 8-14 um band.
+WATER_INDEX_LWIR = complex(1.218, 0.051)
+
+
+def fresnel_reflectance(cos_i: np.ndarray, index: complex = WATER_INDEX_LWIR) -> np.ndarray:
+    """Unpolarised Fresnel reflectance (0..1) of a flat water surface for
+    incidence cosines ``cos_i`` (1 = looking straight down, 0 = grazing).
+
+    At 10 um water reflects about 1 % looking straight down and most of the
+    scene at grazing angles, which is why the far water of the harbour shows
+    the buildings across it.
+    """
+    c = np.clip(np.asarray(cos_i, np.float64), 0.0, 1.0)
+    ct = np.sqrt(index * index - (1.0 - c * c) + 0j)
+    rs = (c - ct) / (c + ct)
+    rp = (index * index * c - ct) / (index * index * c + ct)
+    return 0.5 * (np.abs(rs) ** 2 + np.abs(rp) ** 2)
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneMirror:
+    """The far scene as the water of one clip mirrors it (static per clip).
+
+    ``source`` holds rows ``0..water_top_y`` of the static layer above the water
+    (buildings, far shore, sky), blurred, ``(R, W)`` levels; the rows of the
+    camera housing are replaced by the sky. A water pixel at row ``y`` sees the
+    scene row ``2 * water_top_y - y`` of its own column (a flat mirror about the
+    far shore line: exact for a vertical facade standing at the far shore),
+    moved by ``disp_px`` rows per unit of the along-view facet slope and
+    ``disp_x_px`` columns per unit of the across-view slope, because a tilted
+    facet turns the reflected ray. Facets too small for a pixel to resolve
+    (far water) do not move it but average it: there the pixel sees
+    ``source_wide``, the scene blurred by the spread of the slopes, in the
+    share ``1 - resolved``.
+    """
+
+    source: np.ndarray  # (R, W) float32 levels
+    source_wide: np.ndarray  # (R, W) float32 levels, blurred by the slope spread
+    resolved: np.ndarray  # (P,) float32 0..1 share of the slopes the pixel resolves
+    col: np.ndarray  # (P,) float32 column of each water pixel (centre), px
+    row: np.ndarray  # (P,) float32 mirrored row, px
+    weight: np.ndarray  # (P,) float32 strength times Fresnel reflectance
+    row_of: np.ndarray  # (P,) int64 index of the pixel's image row among the water rows
+    disp_px: float
+    disp_x_px: float
+    top_row: float  # first scene row (below the camera housing)
+
+
+def scene_mirror(img: np.ndarray, lay: Layout, water_top_y: float, horizon_y: float, focal_px: float,
+                 sky: float, top_row: float, strength: float, disp_px: float, disp_x_px: float,
+                 blur_px: tuple[float, float], resolved: np.ndarray) -> SceneMirror:
+    """Build the mirror of one clip from the static layer ``img`` (levels, ``(H, W)``
+    or its rows above the water).
+
+    ``strength`` (0..) scales the Fresnel reflectance at each pixel's viewing
+    angle (the camera's depression angle below the horizon row ``horizon_y``,
+    pinhole focal length ``focal_px`` in rows); ``disp_px`` / ``disp_x_px``
+    are the row / column shifts per unit facet slope; ``blur_px`` ``(x, y)``
+    the blur of the mirrored scene, px; ``resolved`` ``(P,)`` the share (0..1)
+    of the wave slopes each water pixel resolves (:class:`Waves`).
+    """
+    w = img.shape[1]
+    rows = int(math.ceil(water_top_y))
+    src = np.array(img[:rows], np.float32)
+    src[: int(math.ceil(top_row))] = np.float32(sky)
+    wide = cv2.GaussianBlur(src, (0, 0), sigmaX=max(disp_x_px, blur_px[0]), sigmaY=max(disp_px, blur_px[1]),
+                            borderType=cv2.BORDER_REPLICATE)
+    src = cv2.GaussianBlur(src, (0, 0), sigmaX=max(blur_px[0], 0.1), sigmaY=max(blur_px[1], 0.1),
+                           borderType=cv2.BORDER_REPLICATE)
+    wy, wx = np.divmod(lay.water_idx, w)
+    yc = wy + 0.5
+    cos_i = np.sin(np.arctan2(np.maximum(yc - horizon_y, 0.0), focal_px))
+    weight = (strength * fresnel_reflectance(cos_i)).astype(np.float32)
+    _, row_of = np.unique(wy, return_inverse=True)
+    return SceneMirror(source=src, source_wide=wide, resolved=np.asarray(resolved, np.float32),
+                       col=wx.astype(np.float32), row=(2.0 * water_top_y - yc).astype(np.float32),
+                       weight=weight, row_of=row_of.astype(np.int64), disp_px=float(disp_px),
+                       disp_x_px=float(disp_x_px), top_row=float(top_row))
+
+
+def _bilinear(img: np.ndarray, r: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """``img`` ``(R, W)`` sampled at rows ``r`` and columns ``c`` already clamped to it."""
+    rows, w = img.shape
+    r0 = np.minimum(r.astype(np.int64), rows - 2)
+    c0 = np.minimum(c.astype(np.int64), w - 2)
+    fr, fc = r - r0, c - c0
+    flat = img.ravel()
+    i0 = r0 * w + c0
+    top = flat[i0] + (flat[i0 + 1] - flat[i0]) * fc
+    bot = flat[i0 + w] + (flat[i0 + w + 1] - flat[i0 + w]) * fc
+    return top + (bot - top) * fr
+
+
+def mirrored_scene(m: SceneMirror, slope: np.ndarray, slope_x: np.ndarray) -> np.ndarray:
+    """Reflected scene levels at the water pixels, ``(P,)`` float32, for the
+    resolved facet slope fields ``slope`` (along the view) and ``slope_x``
+    (across it), in units of the clip's slope std, ``(P,)``: the mirrored
+    position moved by the slopes, sampled bilinearly and clamped to the scene
+    (above its top the sky, below its bottom the far shore line, beyond its
+    sides its edge columns), mixed with the unmoved wide mirror by the
+    pixel's unresolved share."""
+    rows, w = m.source.shape
+    lo_r, hi_r = np.float32(m.top_row), np.float32(rows - 1)
+    r = np.clip(m.row - np.float32(m.disp_px) * slope, lo_r, hi_r)
+    c = np.clip(m.col + np.float32(m.disp_x_px) * slope_x, np.float32(0.0), np.float32(w - 1))
+    sharp = _bilinear(m.source, r, c)
+    wide = _bilinear(m.source_wide, np.clip(m.row, lo_r, hi_r), m.col)
+    return wide + (sharp - wide) * m.resolved
+
+
+#: Rows over which the mirror's mean level is smoothed before it is removed, px (Gaussian std):
+#: bands thinner than this (the mirrored floors, roofs and far shore line) stay, the near-to-far
+#: level change (already in :func:`water_static`) goes.
+MIRROR_MEAN_ROWS = 12.0
+
+
+def scene_reflection(m: SceneMirror, seen: np.ndarray, row_mean: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """The reflection's level change at the water pixels, ``(P,)`` float32, for
+    mirrored levels ``seen`` (:func:`mirrored_scene`), less its mean level per
+    image row smoothed over :data:`MIRROR_MEAN_ROWS` rows: the water's level
+    from near to far is already set by :func:`water_static` (the sky's cold
+    reflection included), so the mirror adds the structure of the scene (its
+    bands and blobs), not a second copy of that gradient. Pass the ``row_mean``
+    returned for the first frame back for the others, so that the frames
+    differ by the waves only."""
+    term = m.weight * seen
+    if row_mean is None:
+        n = np.bincount(m.row_of).astype(np.float64)
+        s = np.bincount(m.row_of, weights=term)
+        half = int(math.ceil(3.0 * MIRROR_MEAN_ROWS))
+        k = np.exp(-0.5 * (np.arange(-half, half + 1) / MIRROR_MEAN_ROWS) ** 2)
+        # a weighted mean (sums over counts) so that the first and last rows are not pulled to 0
+        row_mean = (np.convolve(s, k, "same") / np.maximum(np.convolve(n, k, "same"), 1e-9)).astype(np.float32)
+    return term - row_mean[m.row_of], row_mean
