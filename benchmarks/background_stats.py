@@ -22,7 +22,14 @@ Per frame:
   (mean component area, px): connected components (8-connected) of water
   pixels brighter than their 15x15 local median by more than ``GLINT_K``
   levels;
-* ``glint_frac``: fraction of water pixels in such components.
+* ``glint_frac``: fraction of water pixels in such components;
+* ``far_bands``: the horizontal bands of the far water (what a mirrored
+  scene adds): in the crop's first ``FAR_CROP_ROWS`` rows (columns left of
+  the quay wall), the std of the row means about their own 12-row Gaussian
+  smooth, levels.
+
+A look ``L+mirror`` is look ``L`` with ``scene_reflection`` of
+``configs/default.yaml`` (the far scene mirrored on the water).
 
 Per procedural clip (the real data are stills): ``dt_mad`` the mean absolute
 difference between consecutive frames over the water, levels, and ``dt_corr``
@@ -30,7 +37,7 @@ their correlation over the water (detrended by the 15x15 local median).
 
 Usage::
 
-    python benchmarks/background_stats.py [--clips 200] [--looks v1,measured]
+    python benchmarks/background_stats.py [--clips 200] [--looks v1,measured,measured+mirror]
 
 Prints a table and writes ``docs/background_stats.json`` and
 ``docs/img/background_looks.png`` (real frames top row; procedural clips
@@ -68,8 +75,25 @@ GLINT_K = 20.0  # levels above the local median
 MEDIAN_K = 15  # px, local median window
 KEYS = ("water_near_mean", "water_far_mean", "quay_mean", "far_mean",
         *(f"crop_band_{lo:g}_{hi:g}" for lo, hi in BANDS),
-        "water_lc_med", "water_lc_p90", "glint_density", "glint_size", "glint_frac")
+        "water_lc_med", "water_lc_p90", "glint_density", "glint_size", "glint_frac", "far_bands")
 TEMPORAL_KEYS = ("dt_mad", "dt_corr")
+FAR_CROP_ROWS, FAR_CROP_COLS = 45, 90  # far water of the crop, left of the quay wall
+MIRROR = (0.25, 1.5)  # background.scene_reflection of configs/default.yaml
+
+
+def look_params(spec: str) -> ProceduralParams:
+    """``"measured"`` -> that look; ``"measured+mirror"`` -> with the default config's scene reflection."""
+    look, _, extra = spec.partition("+")
+    if extra not in ("", "mirror"):
+        raise ValueError(f"--looks: unknown suffix {extra!r} in {spec!r} (expected LOOK or LOOK+mirror)")
+    return ProceduralParams(dt_s=0.04, look=look, scene_reflection=MIRROR if extra else (0.0, 0.0))
+
+
+def far_bands(crop: np.ndarray) -> float:
+    """Std of the far crop's row means about their 12-row Gaussian smooth, levels."""
+    m = crop[:FAR_CROP_ROWS, :FAR_CROP_COLS].astype(np.float64).mean(1)
+    smooth = cv2.GaussianBlur(m[:, None], (1, 0), sigmaX=0.1, sigmaY=12.0, borderType=cv2.BORDER_REFLECT)[:, 0]
+    return float((m - smooth).std())
 
 
 def load_real(folder: Path) -> tuple[list[str], np.ndarray]:
@@ -124,7 +148,7 @@ def frame_stats(frame: np.ndarray, masks: dict[str, np.ndarray], hom: np.ndarray
     return {"water_near_mean": float(f[near].mean()), "water_far_mean": float(f[far].mean()),
             "quay_mean": float(f[masks["quay"]].mean()), "far_mean": float(f[masks["far"]].mean()),
             **band_powers(crop), "water_lc_med": float(np.median(lc)), "water_lc_p90": float(np.percentile(lc, 90)),
-            "glint_density": gd, "glint_size": gs, "glint_frac": gf}
+            "glint_density": gd, "glint_size": gs, "glint_frac": gf, "far_bands": far_bands(crop)}
 
 
 def temporal_stats(frames: np.ndarray, mask: np.ndarray) -> dict[str, float]:
@@ -147,7 +171,7 @@ def summarise(v: list[float]) -> dict[str, float]:
 def procedural_stats(look: str, n_clips: int, seed: int, masks: dict, hom: np.ndarray) -> dict:
     """Per-frame and per-clip statistics of ``n_clips`` procedural clips of ``look``."""
     src = ProceduralHarbourSource(n_clips=n_clips, seed=seed, n_frames=3,
-                                  params=ProceduralParams(dt_s=0.04, look=look))
+                                  params=look_params(look))
     per_frame: dict[str, list[float]] = {k: [] for k in KEYS}
     per_clip: dict[str, list[float]] = {k: [] for k in TEMPORAL_KEYS}
     for i in range(n_clips):
@@ -197,7 +221,7 @@ def preview(real: np.ndarray, looks: list[str], seed: int, hom: np.ndarray, path
         return np.pad(t, 3, constant_values=255)
     rows = [np.concatenate([tile(f, f"real {i}") for i, f in enumerate(real)], 1)]
     for look in looks:
-        src = ProceduralHarbourSource(n_clips=4, seed=seed, params=ProceduralParams(dt_s=0.04, look=look))
+        src = ProceduralHarbourSource(n_clips=4, seed=seed, params=look_params(look))
         rows.append(np.concatenate([tile(src.clip(i, 1).frames[0], f"{look} {i}") for i in range(len(real))], 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(path), np.concatenate(rows, 0))
@@ -207,7 +231,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--clips", type=int, default=200)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--looks", default="v1,measured", help="comma-separated ProceduralParams.look values")
+    ap.add_argument("--looks", default="v1,measured,measured+mirror",
+                    help="comma-separated ProceduralParams.look values, each optionally +mirror")
     ap.add_argument("--ltd", type=Path, default=DEFAULT_LTD)
     ap.add_argument("--out", type=Path, default=OUT)
     args = ap.parse_args(argv)

@@ -296,9 +296,11 @@ class MirrorLook:
         strength: multiplier of the Fresnel reflectance (``scene_reflection`` range).
         disp_px: rows the reflected ray moves per unit along-view facet slope,
             px: a facet tilted by ``d`` radians turns the ray by ``2 d``, about
-            ``2 f d`` rows (``f`` ~ 1000 px): log-uniform 1..8 px (a harbour
-            mirror-calm to choppy) times ``1 + water_tex / 8`` (rougher water,
-            steeper facets): 1..9 px on the calmest water, 4..33 on the roughest.
+            ``2 f d`` rows (``f`` ~ 1000 px): log-uniform 0.5..16 px, a
+            harbour from mirror-calm (the sharp far bands of the real winter
+            frames) to choppy. It is drawn apart from the water texture: the
+            far water's slopes, which set it, are not the near chop the texture
+            std describes.
         disp_x_px: the same across the view, columns: 0.3..1 of ``disp_px``.
         blur_px: ``(x, y)`` blur of the mirrored scene, px (the facets a pixel
             averages over): 1..6 across, 0.5..4 along.
@@ -311,7 +313,7 @@ class MirrorLook:
 
     @classmethod
     def sample(cls, rng: np.random.Generator, prm: ProceduralParams, look: Look) -> MirrorLook:
-        disp = math.exp(_u(rng, (0.0, math.log(8.0)))) * (1.0 + look.water_tex / 8.0)
+        disp = math.exp(_u(rng, (math.log(0.5), math.log(16.0))))
         return cls(
             strength=_u(rng, prm.scene_reflection),
             disp_px=disp,

@@ -13,6 +13,7 @@ from .drawing import draw_far_band, draw_pole, draw_quay, draw_wall, overlays, s
 from .geometry import REF_H, REF_W, HarbourGeometry, layout
 from .noise import sensor_noise
 from .water import (
+    draw_far_shore,
     mirrored_scene,
     near_std,
     point_glints,
@@ -104,6 +105,8 @@ def procedural_harbour(
     mirror = None
     if mirror_src is not None:  # its draws come after all others (clips without it stay bit-identical)
         ml = MirrorLook.sample(rng, prm, look)
+        draw_far_shore(rng, mirror_src, geo.water_top_y, float(geo.edge_x(geo.water_top_y)), look.sky,
+                       (w / REF_W, h / REF_H))
         # the reference camera's pixels are square: its focal length in rows scales with the frame height
         focal = focal_from_hfov(REF_W, LTD_HFOV_DEG) * (h / REF_H)
         mirror = scene_mirror(mirror_src, lay, geo.water_top_y, geo.horizon_y, focal, look.sky,

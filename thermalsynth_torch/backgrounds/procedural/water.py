@@ -17,7 +17,7 @@ from .noise import smooth_noise
 
 __all__ = ["Waves", "sample_waves", "wave_texture", "ripples", "water_static", "specular_glint", "point_glints",
            "near_std", "WATER_INDEX_LWIR", "fresnel_reflectance", "SceneMirror", "scene_mirror", "mirrored_scene",
-           "scene_reflection", "MIRROR_MEAN_ROWS"]
+           "scene_reflection", "MIRROR_MEAN_ROWS", "draw_far_shore"]
 
 _G = 9.81  # m/s^2, deep-water dispersion omega^2 = g k
 
@@ -226,6 +226,41 @@ class SceneMirror:
     disp_px: float
     disp_x_px: float
     top_row: float  # first scene row (below the camera housing)
+
+
+def draw_far_shore(rng: np.random.Generator, scene: np.ndarray, water_top_y: float, x_edge: float, sky: float,
+                   scale: tuple[float, float]) -> None:
+    """What the water mirrors right above its far end, into the scene rows
+    (in place, levels): with probability one half the harbour basin going on
+    beyond the shore line (8..30 rows from the shore line up, left of the quay
+    edge plus 0..60 px, pulled to 0..40 % of its way from the sky level: water
+    that itself reflects the sky), then 2..8 horizontal features of the far
+    shore (quay edges, moored hulls, a lit promenade, railings), 1..4 rows
+    thick in the 30 rows above the shore line, 20..200 px long, each
+    ``N(+20, 40)`` levels off the scene behind it.
+
+    Why: the real winter frames' far water shows bright bands on dark water
+    (the std of the crop's far row means about their smooth, ``far_bands`` of
+    ``benchmarks/background_stats.py``: 10.0 and 13.4 levels) that the far
+    band of blocks and windows drawn for the direct view cannot give its mirror
+    (procedural p90 4.1 levels without the mirror).
+    """
+    sx, sy = scale
+    h, w = scene.shape
+    if rng.uniform() < 0.5:
+        y0 = max(0, int(water_top_y - rng.uniform(8.0, 30.0) * sy))
+        xb = min(w, int(x_edge + rng.uniform(0.0, 60.0) * sx))
+        band = scene[y0:, :xb]
+        band[:] = np.float32(sky) + (band - np.float32(sky)) * np.float32(rng.uniform(0.0, 0.4))
+    for _ in range(int(rng.integers(2, 9))):
+        y0 = int(water_top_y - rng.uniform(1.0, 30.0) * sy)
+        y1 = min(h, y0 + max(1, int(round(rng.uniform(1.0, 4.0) * sy))))
+        x0 = int(rng.uniform(0.0, 0.15) * w)  # the far water lies at the left; mirrored columns are its own
+        x1 = min(w, x0 + int(rng.uniform(20.0, 200.0) * sx))
+        if y0 < 0 or y0 >= y1:
+            continue
+        seg = scene[y0:y1, x0:x1]
+        np.clip(seg + np.float32(rng.normal(20.0, 40.0)), 0.0, 255.0, out=seg)
 
 
 def scene_mirror(img: np.ndarray, lay: Layout, water_top_y: float, horizon_y: float, focal_px: float,
