@@ -15,6 +15,7 @@ from thermalsynth_torch.backgrounds.procedural import HarbourGeometry, Procedura
 from thermalsynth_torch.backgrounds.procedural.geometry import layout
 from thermalsynth_torch.backgrounds.procedural.water import (
     WATER_INDEX_LWIR,
+    draw_far_shore,
     fresnel_reflectance,
     mirrored_scene,
     scene_mirror,
@@ -126,3 +127,25 @@ def test_config_reaches_the_source_and_is_validated():
         load_config(QUICK, ["background.scene_reflection=[0.5, 2.5]"])
     with pytest.raises(ValueError, match="scene_reflection"):
         ProceduralParams(scene_reflection=(-0.1, 0.5))
+
+
+def test_far_shore_changes_only_the_rows_the_water_mirrors():
+    geo = HarbourGeometry()
+    edge = float(geo.edge_x(geo.water_top_y))
+    rows = int(np.ceil(geo.water_top_y))
+    seen_basin = seen_lines = 0
+    for seed in range(20):
+        scene = np.full((rows, geo.width), 150.0, np.float32)
+        draw_far_shore(np.random.default_rng(seed), scene, geo.water_top_y, edge, sky=10.0, scale=(1.0, 1.0))
+        changed = scene != 150.0
+        ys, xs = np.nonzero(changed)
+        assert ys.size > 0
+        assert ys.min() >= geo.water_top_y - 31.0  # the 30 rows above the shore line, nothing higher
+        assert np.all((scene >= 0.0) & (scene <= 255.0))
+        # the basin: a block pulled towards the sky level (0..40 % of the way left), left of the edge + 60 px
+        basin = scene[rows - 8 :, :40] <= 10.0 + 0.4 * 140.0 + 1e-3
+        seen_basin += int(basin.mean() > 0.5)
+        seen_lines += int(np.any(scene[:, : int(0.15 * geo.width)] > 150.0))
+        assert xs.max() < 0.15 * geo.width + 200.0
+    assert 4 <= seen_basin <= 16  # one half of the clips, give or take
+    assert seen_lines >= 10

@@ -212,12 +212,12 @@ class SceneMirror:
     ``disp_x_px`` columns per unit of the across-view slope, because a tilted
     facet turns the reflected ray. Facets too small for a pixel to resolve
     (far water) do not move it but average it: there the pixel sees
-    ``source_wide``, the scene blurred by the spread of the slopes, in the
-    share ``1 - resolved``.
+    ``wide_seen``, the scene blurred by the spread of the slopes at its unmoved
+    mirror position, in the share ``1 - resolved``.
     """
 
     source: np.ndarray  # (R, W) float32 levels
-    source_wide: np.ndarray  # (R, W) float32 levels, blurred by the slope spread
+    wide_seen: np.ndarray  # (P,) float32 levels: the scene blurred by the slope spread, at the unmoved mirror rows
     resolved: np.ndarray  # (P,) float32 0..1 share of the slopes the pixel resolves
     col: np.ndarray  # (P,) float32 column of each water pixel (centre), px
     row: np.ndarray  # (P,) float32 mirrored row, px
@@ -278,19 +278,29 @@ def scene_mirror(img: np.ndarray, lay: Layout, water_top_y: float, horizon_y: fl
     """
     w = img.shape[1]
     rows = int(math.ceil(water_top_y))
-    src = np.array(img[:rows], np.float32)
+    wy, wx = np.divmod(lay.water_idx, w)
+    # Only the columns the water can reach (its own, moved by up to 4 slope stds, plus the blur
+    # kernels' 4-sigma radius) are blurred: about half the frame's width.
+    wide_x = max(disp_x_px, blur_px[0])
+    reach = int(math.ceil(4.0 * disp_x_px + 4.0 * wide_x)) + 2
+    cols = min(w, int(wx.max()) + 1 + reach) if wx.size else w
+    src = np.array(img[:rows, :cols], np.float32)
     src[: int(math.ceil(top_row))] = np.float32(sky)
-    wide = cv2.GaussianBlur(src, (0, 0), sigmaX=max(disp_x_px, blur_px[0]), sigmaY=max(disp_px, blur_px[1]),
+    wide = cv2.GaussianBlur(src, (0, 0), sigmaX=wide_x, sigmaY=max(disp_px, blur_px[1]),
                             borderType=cv2.BORDER_REPLICATE)
     src = cv2.GaussianBlur(src, (0, 0), sigmaX=max(blur_px[0], 0.1), sigmaY=max(blur_px[1], 0.1),
                            borderType=cv2.BORDER_REPLICATE)
-    wy, wx = np.divmod(lay.water_idx, w)
-    yc = wy + 0.5
-    cos_i = np.sin(np.arctan2(np.maximum(yc - horizon_y, 0.0), focal_px))
-    weight = (strength * fresnel_reflectance(cos_i)).astype(np.float32)
-    _, row_of = np.unique(wy, return_inverse=True)
-    return SceneMirror(source=src, source_wide=wide, resolved=np.asarray(resolved, np.float32),
-                       col=wx.astype(np.float32), row=(2.0 * water_top_y - yc).astype(np.float32),
+    # The water's rows are contiguous; the reflectance depends on the row only.
+    y_min = int(wy.min()) if wy.size else 0
+    row_of = wy - y_min
+    yc_rows = np.arange(int(row_of.max()) + 1 if wy.size else 1) + y_min + 0.5
+    cos_i = np.sin(np.arctan2(np.maximum(yc_rows - horizon_y, 0.0), focal_px))
+    weight = (strength * fresnel_reflectance(cos_i)).astype(np.float32)[row_of]
+    col = wx.astype(np.float32)
+    row = (2.0 * water_top_y - (wy + 0.5)).astype(np.float32)
+    wide_seen = _bilinear(wide, np.clip(row, np.float32(top_row), np.float32(rows - 1)), col)
+    return SceneMirror(source=src, wide_seen=wide_seen, resolved=np.asarray(resolved, np.float32),
+                       col=col, row=row,
                        weight=weight, row_of=row_of.astype(np.int64), disp_px=float(disp_px),
                        disp_x_px=float(disp_x_px), top_row=float(top_row))
 
@@ -321,8 +331,7 @@ def mirrored_scene(m: SceneMirror, slope: np.ndarray, slope_x: np.ndarray) -> np
     r = np.clip(m.row - np.float32(m.disp_px) * slope, lo_r, hi_r)
     c = np.clip(m.col + np.float32(m.disp_x_px) * slope_x, np.float32(0.0), np.float32(w - 1))
     sharp = _bilinear(m.source, r, c)
-    wide = _bilinear(m.source_wide, np.clip(m.row, lo_r, hi_r), m.col)
-    return wide + (sharp - wide) * m.resolved
+    return m.wide_seen + (sharp - m.wide_seen) * m.resolved
 
 
 #: Rows over which the mirror's mean level is smoothed before it is removed, px (Gaussian std):
