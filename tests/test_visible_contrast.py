@@ -113,10 +113,12 @@ def test_rule_off_streams_the_samples_from_before_it():
     # first 8 falls, here and at ed11230, were equal on one machine).
     # dataset.keep_fall_phase (on in default.yaml since) off: the redraws draw their phase as they did then; and
     # the 256 shared backgrounds of then (default.yaml now draws a new one per clip), drawn by every split alike
-    # (default.yaml now keeps the splits' backgrounds apart).
+    # (default.yaml now keeps the splits' backgrounds apart), and water that mirrored nothing (default.yaml now
+    # mirrors the far scene: background.scene_reflection).
     cfg = load_config(REPO / "configs" / "default.yaml", ["motion.fall_ratio=1.0", "dataset.min_visible_contrast=0",
                                                            "dataset.max_resample=100", "dataset.keep_fall_phase=false",
                                                            "background.n_clips=256", "dataset.background_cache=256",
-                                                           "background.disjoint_splits=false"])
+                                                           "background.disjoint_splits=false",
+                                                           "background.scene_reflection=[0.0, 0.0]"])
     clips, labels = sample_clips(ThermalSynthDataset(cfg, split="test", num_samples=4), 4)
     assert reference_mismatches(clips, labels, REPO / "tests" / "data" / "default_falls_before_contrast_rule.npz") == []
