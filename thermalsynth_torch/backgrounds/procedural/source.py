@@ -130,7 +130,7 @@ def procedural_harbour(
             glint = specular_glint(tex * (1.0 / look.water_tex), look) * (chop > np.float32(meas.glint_break))
             glint += point_glints(white, lay, meas.speck_z, meas.speck_amp)
         if mirror is not None:
-            # Only the facets a pixel resolves move the mirrored scene; the rest blur it (mirror.source_wide).
+            # Only the facets a pixel resolves move the mirrored scene; the rest blur it (mirror.wide_seen).
             seen = mirrored_scene(mirror, (wave + chop_lv) * (1.0 / look.water_tex), chop * waves.resolved)
             refl, row_mean = scene_reflection(mirror, seen, row_mean)
             glint = glint + refl
