@@ -28,6 +28,9 @@ LTD_IMAGE_POINTS = ((100.0, 216.0), (68.0, 144.0), (258.0, 132.0), (320.0, 154.0
 LTD_GROUND_POINTS = ((0.0, 15.0), (0.0, 54.6), (12.8, 50.1), (12.4, 33.1))
 """Quay-plane metres (X, Y) of the same points; X = 0 is the stone edge."""
 
+LTD_HFOV_DEG = 21.7
+"""Horizontal field of view of the LTD camera, degrees (paper, Table 1)."""
+
 
 def focal_from_hfov(width: int, hfov_deg: float) -> float:
     """Pinhole focal length in pixels from the image width and horizontal FOV."""
@@ -143,7 +146,7 @@ def _solve_pose(ground_xy: np.ndarray, image_xy: np.ndarray, K: np.ndarray):
 
 def calibrate(image_points: Sequence[Sequence[float]] = LTD_IMAGE_POINTS,
               ground_points: Sequence[Sequence[float]] = LTD_GROUND_POINTS, width: int = 384,
-              height: int = 288, hfov_deg: float = 21.7, solve_focal: bool = False,
+              height: int = 288, hfov_deg: float = LTD_HFOV_DEG, solve_focal: bool = False,
               focal_range: tuple[float, float] = (0.6, 1.6)) -> tuple[PinholeCamera, np.ndarray]:
     """Camera pose from >= 4 ground-plane correspondences; returns the camera and
     the per-point reprojection errors in pixels.

@@ -6,7 +6,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from ...camera import focal_from_hfov
+from ...camera import LTD_HFOV_DEG, focal_from_hfov
 from ..base import BackgroundClip
 from .conditions import HarbourConditions, MeasuredLook, MirrorLook, ProceduralParams, sample_conditions, sample_look
 from .drawing import draw_far_band, draw_pole, draw_quay, draw_wall, overlays, surface_grain
@@ -26,10 +26,7 @@ from .water import (
     wave_texture,
 )
 
-__all__ = ["procedural_harbour", "ProceduralHarbourSource", "LTD_HFOV_DEG"]
-
-#: Horizontal field of view of the LTD camera, degrees (paper, Table 1).
-LTD_HFOV_DEG = 21.7
+__all__ = ["procedural_harbour", "ProceduralHarbourSource"]
 
 
 def procedural_harbour(
