@@ -79,8 +79,12 @@ benchmarks/results/recipe_variants.json).
 
     python benchmarks/recipe_variants.py [--config configs/quick.yaml] [--train 10000] [--score 1500]
         [--real 1000] [--real-dir ../shared/data/ltd] [--seeds 0] [--variants base photo ...] [--cache DIR]
-        [--also-val DIR] [--set KEY=VALUE ...]
+        [--also-val DIR] [--set KEY=VALUE ...] [--train-set KEY=VALUE ...]
 
+``--train-set`` (repeatable) changes the training clips only, through the
+config's ``dataset.train_overrides`` (the validation and real-composite clips
+stay the config's; a ``--cache`` of the same config without them can lend
+its val / still / shaken files, e.g. by symlinks, since they are the same).
 ``--set`` (repeatable) changes the config every clip set is made with, e.g.
 ``--set background.n_clips=256 --set dataset.background_cache=256`` (the
 backgrounds before this stop: 256 procedural clips shared by every split);
@@ -252,7 +256,10 @@ def read_cached(files: list[Path]) -> tuple:
 
 def clip_sets(cfg: Config, args: argparse.Namespace) -> dict[str, tuple[np.ndarray, np.ndarray, list]]:
     """The training, validation and (where ``--real-dir`` exists) real-composite sets, from the cache or made."""
-    todo = {"train": (cfg, "train", args.train), "val": (cfg, "val", args.score)}
+    # the library's own mechanism: the training split applies dataset.train_overrides, the others do not
+    train_cfg = load_config(args.config, [*args.overrides, "dataset.train_overrides="
+                                          + json.dumps(args.train_overrides)]) if args.train_overrides else cfg
+    todo = {"train": (train_cfg, "train", args.train), "val": (cfg, "val", args.score)}
     if Path(args.real_dir).is_dir():
         for cond in ("still", "shaken"):
             todo[cond] = (condition_config(cfg, args.real_dir, cond), "test", args.real)
@@ -260,6 +267,8 @@ def clip_sets(cfg: Config, args: argparse.Namespace) -> dict[str, tuple[np.ndarr
         print(f"--real-dir {args.real_dir}: not a folder; scoring on the validation split only")
     if args.cache is not None:
         made_with = {"config": str(Path(args.config).resolve()), "overrides": list(args.overrides)}
+        if args.train_overrides:
+            made_with["train_overrides"] = list(args.train_overrides)
         stamp = args.cache / "made_with.json"
         if stamp.exists() and json.loads(stamp.read_text()) != made_with:
             raise SystemExit(f"--cache {args.cache}: its clips were made with {stamp.read_text().strip()}, "
@@ -457,6 +466,10 @@ def main() -> None:
                          "the config without the overrides")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="a config override for every clip set (repeatable); a --cache remembers them")
+    ap.add_argument("--train-set", dest="train_overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="a config override for the training clips only (repeatable), after the --set ones: the "
+                         "validation and real-composite clips stay those of the config (e.g. more hard negatives "
+                         "in training, scored on the config's own mix)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "recipe_variants.json")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -478,6 +491,8 @@ def main() -> None:
         for name in args.variants:
             for r in train_and_score(name, seed, cfg, sets):
                 r["overrides"] = list(args.overrides)
+                if args.train_overrides:
+                    r["train_overrides"] = list(args.train_overrides)
                 rows.append(r)
                 cells = [" ".join(_pct(r[c][k]) for k in ("accuracy", "sensitivity", "specificity",
                                                             "after_entry_found", "mannequin_found"))
@@ -486,7 +501,7 @@ def main() -> None:
                       + " | ".join(cells), flush=True)
             args.out.parent.mkdir(parents=True, exist_ok=True)
             args.out.write_text(json.dumps({"meta": {
-                "config": args.config, "overrides": args.overrides,
+                "config": args.config, "overrides": args.overrides, "train_overrides": args.train_overrides,
                 "also_val": None if args.also_val is None else str(args.also_val), "train": args.train,
                 "score_val": args.score, "real": args.real,
                 "real_dir": args.real_dir if "still" in sets else None, "torch": torch.__version__,

@@ -43,7 +43,7 @@ def score_set(models: list[torch.nn.Module], cfg, split: str, n: int, workers: i
     scores: list[list[np.ndarray]] = [[] for _ in models]
     cols: dict[str, list] = {"labels": [], "index": [], "kinds": [], "phases": [], "backgrounds": []}
     with torch.no_grad():
-        for x, y, i, kind, bg, phase in loader:
+        for x, y, i, kind, bg, phase, _negatives in loader:
             for j, m in enumerate(models):
                 scores[j].append(torch.softmax(m(x.float()), dim=1)[:, 1].double().numpy())
             for key, v in zip(cols, (y.tolist(), i.tolist(), list(kind), list(phase), list(bg)), strict=True):

@@ -127,6 +127,7 @@ dataset:
   generation_batch: 16      # samples a worker makes together, their bodies skinned in one call per round (the same samples for any value)
   background_cache: 0       # backgrounds hardly repeat (background.n_clips): nothing worth keeping
   epoch_size: 138000
+  train_overrides: []       # section.key=value the training clips alone are made with (e.g. more hard negatives); none here
 train:
   model: alexnet
   num_classes: 2

@@ -19,7 +19,10 @@ LTD = REPO.parent / "shared" / "data" / "ltd"
 QUICK = load_config(REPO / "configs" / "quick.yaml")
 CHECKPOINT = REPO / QUICK.train.out_dir / f"{QUICK.train.test_checkpoint}.pt"
 N_CLIPS = 96
-# Measured on the 96 clips each config draws: still 3.1 %, shaken 2.1 % (the shipped recipe: 15,000 fresh clips an
+# Measured on the 96 clips each config draws, since the still clips hold the same hard negatives as the shaken ones
+# (this stop): still 3.1 %, shaken 3.1 % (seeds 1 and 2 of the recipe: 5.2 / 6.3 % and 4.2 / 4.2 %), every false
+# alarm in a clip with a gull, glint, boat or floating object, none in the clips without. Before that: still 3.1 %,
+# shaken 2.1 % (the shipped recipe: 15,000 fresh clips an
 # epoch, 2 replays, the splits' backgrounds apart; on 1,000 test clips, 97 empty: 3.1 % and 3.1 %; the recipe before
 # it with the splits apart: 4.2 % and 1.0 % here, 3.1 % and 3.1 % of 97; a background per clip, splits shared: 3.1 %
 # and 0 % here, 2.1 % and 1.0 % of 97; the recipe before it, 256 shared backgrounds: 2.1 % and 1.0 % here, and one

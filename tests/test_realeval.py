@@ -58,8 +58,10 @@ def write_stills(folder: Path) -> Path:
 
 
 def base_config():
-    # More empty clips than the default, so that a few turn up among N.
-    return load_config(None, ["motion.empty_ratio=0.5"])
+    # More empty clips than the default, so that a few turn up among N; gulls and
+    # glints in some, so that the hard-negative breakdown has groups to count.
+    return load_config(None, ["motion.empty_ratio=0.5", "distractors.gull_probability=0.3",
+                              "distractors.glint_probability=0.3"])
 
 
 def rule_mean(clip: np.ndarray) -> float:
@@ -80,7 +82,9 @@ def by_hand(tmp_path_factory):
         clips[c] = []
         for i in range(N):
             clip, label, meta = ds.sample(i)
-            clips[c].append((clip.numpy(), int(label), meta["kind"], meta["background_id"], meta["phase"]))
+            clips[c].append((clip.numpy(), int(label), meta["kind"], meta["background_id"], meta["phase"],
+                             {k for k, v in meta["distractors"].items() if v} | ({"bystanders"} if meta["n_bystanders"]
+                                                                                 else set())))
     means = np.array([rule_mean(x) for c in CONDITIONS for x, *_ in clips[c]])
     s = np.sort(means)
     gaps = np.diff(s)[N // 2: 3 * N // 2]  # the widest gap in the middle half
@@ -95,10 +99,11 @@ def by_hand(tmp_path_factory):
 
 
 def hand_report(rows, thr):
-    """Confusion matrix, empty-water false alarms and per-group (n, correct) by hand."""
+    """Confusion matrix, empty-water false alarms, per-group (n, correct) and,
+    per hard negative held by a no-fall clip, (n, called a fall) by hand."""
     cm = np.zeros((2, 2), np.int64)
-    fa, n_empty, per_bg, per_kind, per_phase = 0, 0, {}, {}, {}
-    for clip, label, kind, bg, phase in rows:
+    fa, n_empty, per_bg, per_kind, per_phase, per_neg = 0, 0, {}, {}, {}, {}
+    for clip, label, kind, bg, phase, held in rows:
         pred = int(rule_mean(clip) >= thr)
         cm[label, pred] += 1
         if kind == "empty":
@@ -107,8 +112,12 @@ def hand_report(rows, thr):
         for d, key in ((per_bg, bg), (per_kind, kind), (per_phase, phase)):
             n, ok = d.get(key, (0, 0))
             d[key] = (n + 1, ok + int(pred == label))
+        if label == 0:
+            for key in held or {"none"}:
+                n, f = per_neg.get(key, (0, 0))
+                per_neg[key] = (n + 1, f + pred)
     per_phase.pop("", None)  # not a fall
-    return cm, fa, n_empty, per_bg, per_kind, per_phase
+    return cm, fa, n_empty, per_bg, per_kind, per_phase, per_neg
 
 
 def test_report_equals_the_rule_applied_by_hand(by_hand, capsys):
@@ -121,7 +130,8 @@ def test_report_equals_the_rule_applied_by_hand(by_hand, capsys):
     assert rep["n_samples"] == N and rep["threshold"] == 0.5 and list(rep["conditions"]) == list(CONDITIONS)
     assert rep["backgrounds"] == ["stills/harbour_a", "stills/harbour_b"]
     for c, res in rep["conditions"].items():
-        cm, fa, n_empty, per_bg, per_kind, per_phase = hand_report(by_hand["clips"][c], by_hand["threshold"])
+        cm, fa, n_empty, per_bg, per_kind, per_phase, per_neg = hand_report(by_hand["clips"][c],
+                                                                             by_hand["threshold"])
         assert 0 < cm[:, 1].sum() < N and 0 < cm[1].sum() < N, "the rule must predict, and the clips hold, both"
         m = res["metrics"]
         assert m["confusion_matrix"] == cm.tolist(), c
@@ -131,6 +141,10 @@ def test_report_equals_the_rule_applied_by_hand(by_hand, capsys):
         assert {b: (r["n"], r["tp"] + r["tn"]) for b, r in res["per_background"].items()} == per_bg
         assert {k: (r["n"], r["n_correct"]) for k, r in res["per_kind"].items()} == per_kind
         assert {k: (r["n"], r["n_correct"]) for k, r in res["per_phase"].items()} == per_phase
+        assert {k: (r["n"], r["n_predicted_fall"]) for k, r in res["per_hard_negative"].items()} == per_neg
+        assert {"gull", "glint", "none"} <= set(res["per_hard_negative"]), "the clips hold gulls, glints and neither"
+        with_some = sum(1 for _, label, _, _, _, held in by_hand["clips"][c] if label == 0 and held)
+        assert res["per_hard_negative"]["none"]["n"] + with_some == m["tn"] + m["fp"]  # "none" is the rest
         # every fall clip has its phase, every other none: the phases count the falls
         assert sum(r["n"] for r in res["per_phase"].values()) == m["tp"] + m["fn"] > 0
         assert set(res["per_phase"]) <= {"mid_air", "splash", "after_entry"}
@@ -148,20 +162,23 @@ def test_report_equals_the_rule_applied_by_hand(by_hand, capsys):
     table = (out / "real_backgrounds.md").read_text()
     assert table in printed
     for name in [*rep["backgrounds"], *rep["conditions"]["still"]["per_kind"], *CONDITIONS,
-                 *rep["conditions"]["still"]["per_phase"]]:
+                 *rep["conditions"]["still"]["per_phase"], *rep["conditions"]["still"]["per_hard_negative"]]:
         assert f"| {name} |" in table
 
 
 def test_still_frames_are_one_still_and_shaken_ones_move(by_hand):
-    empty = {c: [x for x, _, kind, *_ in rows if kind == "empty"] for c, rows in by_hand["clips"].items()}
+    # empty water without a hard negative: nothing in it moves of itself (gulls fly, glints flicker)
+    empty = {c: [x for x, _, kind, _, _, held in rows if kind == "empty" and not held]
+             for c, rows in by_hand["clips"].items()}
     assert empty["still"] and len(empty["still"]) == len(empty["shaken"])
     for still, shaken in zip(empty["still"], empty["shaken"], strict=True):
         assert all(np.array_equal(still[0], f) for f in still[1:])
         assert not np.array_equal(shaken[0], shaken[1]) and not np.array_equal(shaken[1], shaken[2])
         # A sub-pixel shake of the same still: small changes, the same picture.
         assert 0.0 < np.abs(shaken - still).mean() < 8.0 / 255.0
-    # Labels, kinds and phases do not depend on the condition.
-    same = [[(r[1], r[2], r[4]) for r in by_hand["clips"][c]] for c in ("still", "shaken")]
+    # Labels, kinds, phases and the hard negatives held do not depend on the condition.
+    same = [[(r[1], r[2], r[4], r[5]) for r in by_hand["clips"][c]] for c in ("still", "shaken")]
+    assert any(r[5] for r in by_hand["clips"]["still"])
     assert same[0] == same[1]
 
 

@@ -345,6 +345,12 @@ class DatasetConfig:
     background_cache: int = _f(256, ge=0, le=100000,
                                doc="background clips kept per worker (LRU; 256 procedural clips ~ 85 MB)")
     epoch_size: int = _f(138000, ge=1, doc="samples per epoch (paper: 69,000 per class)")
+    train_overrides: tuple = _f((), names=True,
+                                doc="'section.key=value' overrides the training split's clips are made with, "
+                                    "on top of the rest of the config (Config.for_split): a training mix "
+                                    "other than the one validated and tested on, e.g. more hard negatives; "
+                                    "not the sections that fix the sample's shape or the run (seed, train, "
+                                    "eval, demo, clip, warp) nor dataset.epoch_size / train_overrides")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -558,6 +564,14 @@ class Config:
     def to_dict(self) -> dict:
         """Plain nested dict (lists for tuples), suitable for YAML/JSON."""
         return _to_plain(self)
+
+    def for_split(self, split: str) -> Config:
+        """The config the clips of ``split`` are made with: for ``"train"`` this
+        one with ``dataset.train_overrides`` applied (validated at load time),
+        itself for every other split and wherever there are none."""
+        if split != "train" or not self.dataset.train_overrides:
+            return self
+        return _with_train_overrides(self)
 
 
 # --------------------------------------------------------------------------- building
@@ -814,10 +828,41 @@ def _validate_semantics(cfg: Config) -> None:
         raise ConfigError(f"warp.polygon: {e}") from None
 
 
+TRAIN_OVERRIDE_FORBIDDEN = ("seed", "train", "eval", "demo", "clip", "warp", "dataset.epoch_size",
+                            "dataset.train_overrides")
+"""What ``dataset.train_overrides`` may not change: the sample's shape, the run, the epoch, itself."""
+
+
+def _with_train_overrides(cfg: Config) -> Config:
+    """``cfg`` with ``dataset.train_overrides`` applied (and emptied); each bad one
+    raises a :class:`ConfigError` naming ``dataset.train_overrides[i]``."""
+    data = cfg.to_dict()
+    data["dataset"]["train_overrides"] = []
+    for i, text in enumerate(cfg.dataset.train_overrides):
+        key = f"dataset.train_overrides[{i}]"
+        try:
+            update = parse_override(text)
+        except ConfigError as e:
+            raise ConfigError(f"{key}: {e}") from None
+        path = text.split("=", 1)[0].strip()
+        bad = [f for f in TRAIN_OVERRIDE_FORBIDDEN if path == f or path.startswith(f + ".")]
+        if bad:
+            raise ConfigError(f"{key}: {path!r} cannot differ between the splits (not allowed: "
+                              f"{', '.join(TRAIN_OVERRIDE_FORBIDDEN)})")
+        data = _deep_merge(data, update)
+    try:
+        return config_from_dict(data)
+    except ConfigError as e:
+        raise ConfigError(f"dataset.train_overrides {list(cfg.dataset.train_overrides)}: {e}") from None
+
+
 def config_from_dict(data: Mapping[str, Any] | None) -> Config:
-    """Build and validate a :class:`Config` from a (partial) nested mapping."""
+    """Build and validate a :class:`Config` from a (partial) nested mapping
+    (the training split's ``dataset.train_overrides`` too)."""
     cfg = _build(Config, data or {}, "")
     _validate_semantics(cfg)
+    if cfg.dataset.train_overrides:
+        cfg.for_split("train")  # up front: a bad override fails at load time, not in a worker
     return cfg
 
 

@@ -105,7 +105,11 @@ class ThermalSynthDataset(IterableDataset):
         config: a :class:`~thermalsynth_torch.config.Config`, a YAML path (or
             a shipped config's name), a nested dict of sections (validated
             like a YAML file), or None for the defaults.
-        split: ``"train"``, ``"val"`` or ``"test"`` (separate seed domains).
+        split: ``"train"``, ``"val"`` or ``"test"`` (separate seed domains);
+            ``"train"`` makes its clips with ``dataset.train_overrides``
+            applied (:meth:`Config.for_split
+            <thermalsynth_torch.config.Config.for_split>`; ``self.config``
+            is that config).
         num_samples: samples per pass (default ``dataset.epoch_size``).
         return_meta: also yield a dict, :meth:`SampleMeta.as_dict()
             <thermalsynth_torch.sample.SampleMeta.as_dict>` (masks, box,
@@ -157,6 +161,7 @@ class ThermalSynthDataset(IterableDataset):
             raise ConfigError(f"block: expected >= 1, got {block}")
         if (rank is None) != (world is None) or (world is not None and not 0 <= rank < world):
             raise ConfigError(f"rank, world: expected both unset or 0 <= rank < world, got {rank}, {world}")
+        config = config.for_split(split)  # the training split's dataset.train_overrides
         _validate_kinds(config)
         check_source(config)  # a bad background.path fails here, not in a worker
         self.config = config

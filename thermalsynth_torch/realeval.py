@@ -27,8 +27,12 @@ Each condition reports the metrics layout of
 ``fall probability >= threshold``), the false-alarm rate on empty water
 (``kind == "empty"``: no person in the clip), and breakdowns per background
 (``background_id``) and per motion kind, whose counts sum to the total,
-and the fall clips per fall phase (mid-air, splash, after entry: the share
-of each found, its sensitivity).
+the fall clips per fall phase (mid-air, splash, after entry: the share
+of each found, its sensitivity), and the no-fall clips per hard negative they
+hold (gulls, floating objects, boats, glints, bystanders, or none: the share
+of each called a fall). The hard negatives are synthetic even over a real
+still: a false alarm where a clip holds none is the real background's (with
+the people), one where it holds some may be the negatives' own.
 
 Entry points: ``evaluate.py --real-backgrounds DIR`` and, at the end of
 training, config ``eval.real_backgrounds``.
@@ -48,6 +52,7 @@ from torch.utils.data import DataLoader, get_worker_info
 from .backgrounds import check_source
 from .config import Config, ConfigError, config_from_dict
 from .dataset import ThermalSynthDataset
+from .distractors import KINDS as DISTRACTOR_KINDS
 from .evaluate import score_batches
 from .metrics import binary_metrics, confusion_matrix, metrics_from_confusion, nan_to_none, percent, predict
 from .motion import FALL_PHASES
@@ -99,14 +104,30 @@ def condition_config(cfg: Config, folder: str | os.PathLike, condition: str) -> 
 
 class _MetaStream(ThermalSynthDataset):
     """The split's first ``num_samples`` samples as ``(clip, label, index,
-    kind, background_id, phase)``: the meta fields the breakdowns need (the
-    whole meta holds full-frame masks, too much to send from the workers)."""
+    kind, background_id, phase, negatives)``: the meta fields the breakdowns
+    need (the whole meta holds full-frame masks, too much to send from the
+    workers); ``negatives`` is :func:`hard_negatives` of the meta."""
 
     def __iter__(self) -> Iterator[tuple]:
         info = get_worker_info()
         wid, nw = (info.id, info.num_workers) if info is not None else (0, 1)
         for i, (clip, label, meta) in self.generate(self.indices(wid, nw)):
-            yield clip, label, i, meta["kind"], meta["background_id"], meta["phase"]
+            yield clip, label, i, meta["kind"], meta["background_id"], meta["phase"], hard_negatives(meta)
+
+
+HARD_NEGATIVES = (*DISTRACTOR_KINDS, "bystanders")
+"""The hard negatives a clip's meta counts, in report order."""
+
+
+def hard_negatives(meta: Mapping[str, Any]) -> str:
+    """The hard negatives a sample holds (a :meth:`SampleMeta.as_dict
+    <thermalsynth_torch.sample.SampleMeta.as_dict>`): the names of
+    :data:`HARD_NEGATIVES` present joined by ``+``, ``""`` for none."""
+    counts = meta.get("distractors") or {}
+    present = [k for k in DISTRACTOR_KINDS if counts.get(k, 0) > 0]
+    if meta.get("n_bystanders", 0) > 0:
+        present.append("bystanders")
+    return "+".join(present)
 
 
 def _one_thread(_worker_id: int) -> None:
@@ -125,11 +146,12 @@ class ClipScores:
     kinds: list[str]
     backgrounds: list[str]
     phases: list[str]  # a fall's phase (motion.FALL_PHASES), "" for every other kind
+    negatives: list[str]  # hard_negatives() of each clip
 
 
 def meta_loader(cfg: Config, split: str, n: int, batch_size: int, workers: int) -> DataLoader:
     """The first ``n`` samples of ``split`` under ``cfg`` as batches ``(x, y,
-    index, kind, background_id, phase)`` from ``workers`` worker processes
+    index, kind, background_id, phase, negatives)`` from ``workers`` worker processes
     (one torch thread each; blocks of ``batch_size`` samples)."""
     ds = _MetaStream(cfg, split=split, num_samples=n, return_meta=True, block=batch_size, rank=0, world=1)
     return DataLoader(ds, batch_size=batch_size, num_workers=workers, worker_init_fn=_one_thread,
@@ -143,7 +165,7 @@ def score_clips(model: torch.nn.Module, cfg: Config, n: int, batch_size: int, wo
     DataLoader with ``workers`` workers (one torch thread each; blocks of
     ``batch_size`` samples), in index order."""
     loader = meta_loader(cfg, "test", n, batch_size, workers)
-    meta: dict[int, tuple[str, str, str]] = {}
+    meta: dict[int, tuple[str, str, str, str]] = {}
 
     def batches() -> Iterator[tuple[torch.Tensor, list[int], list[str]]]:
         it = iter(loader)
@@ -152,8 +174,8 @@ def score_clips(model: torch.nn.Module, cfg: Config, n: int, batch_size: int, wo
                 batch = next(it, None)  # rendered here without workers
             if batch is None:
                 return
-            x, y, i, k, b, ph = batch
-            meta.update(zip(i.tolist(), zip(k, b, ph, strict=True), strict=True))
+            x, y, i, k, b, ph, neg = batch
+            meta.update(zip(i.tolist(), zip(k, b, ph, neg, strict=True), strict=True))
             yield x, y.tolist(), [str(v) for v in i.tolist()]
 
     was_training = model.training
@@ -165,7 +187,7 @@ def score_clips(model: torch.nn.Module, cfg: Config, n: int, batch_size: int, wo
     index = np.asarray([int(v) for v in sc.idents], np.int64)
     order = np.argsort(index, kind="stable")
     return ClipScores(index[order], sc.labels[order], sc.scores[order],
-                      *([meta[int(j)][f] for j in index[order]] for f in range(3)))
+                      *([meta[int(j)][f] for j in index[order]] for f in range(4)))
 
 
 # --------------------------------------------------------------------------- report
@@ -181,9 +203,12 @@ def _group(labels: np.ndarray, pred: np.ndarray) -> dict:
 
 def condition_report(cs: ClipScores, threshold: float) -> dict:
     """What one condition reports (module docstring): ``metrics``,
-    ``false_alarm_empty``, ``per_background``, ``per_kind`` and
+    ``false_alarm_empty``, ``per_background``, ``per_kind``,
     ``per_phase`` (the fall clips by the phase their frames show: every one
-    is labelled a fall, so its ``accuracy`` is the phase's sensitivity)."""
+    is labelled a fall, so its ``accuracy`` is the phase's sensitivity) and
+    ``per_hard_negative`` (the no-fall clips holding each of
+    :data:`HARD_NEGATIVES`, a clip in every one it holds, and ``none``: those
+    holding none; its ``predicted_fall_rate`` is the false-alarm rate)."""
     pred = predict(cs.scores, threshold)
     kinds, bgs = np.asarray(cs.kinds, dtype=object), np.asarray(cs.backgrounds, dtype=object)
     empty = kinds == "empty"
@@ -201,6 +226,13 @@ def condition_report(cs: ClipScores, threshold: float) -> dict:
         per_kind[k] = {"label": int(cs.labels[sel][0]), **_group(cs.labels[sel], pred[sel])}
     phases = np.asarray(cs.phases, dtype=object)
     per_phase = {p: _group(cs.labels[sel], pred[sel]) for p in FALL_PHASES if (sel := phases == p).any()}
+    held = [set(filter(None, v.split("+"))) for v in cs.negatives]
+    no_fall = cs.labels == 0
+    per_negative = {}
+    for k in (*HARD_NEGATIVES, "none"):
+        sel = no_fall & np.array([(not h) if k == "none" else (k in h) for h in held], bool)
+        if sel.any():
+            per_negative[k] = _group(cs.labels[sel], pred[sel])
     return nan_to_none({
         "metrics": binary_metrics(cs.labels, cs.scores, threshold),
         "false_alarm_empty": {"n": int(empty.sum()), "false_alarms": fa,
@@ -208,6 +240,7 @@ def condition_report(cs: ClipScores, threshold: float) -> dict:
         "per_background": per_bg,
         "per_kind": per_kind,
         "per_phase": per_phase,
+        "per_hard_negative": per_negative,
     })
 
 
@@ -243,7 +276,8 @@ def _pct(v: float | None) -> str:
 
 def report_table(rep: Mapping[str, Any]) -> str:
     """The report as Markdown tables: overall, per background, per motion
-    kind and per fall phase, both conditions side by side (rates in %)."""
+    kind, per fall phase and per hard negative, both conditions side by side
+    (rates in %)."""
     conds = list(rep["conditions"])
     cs = rep["conditions"]
     out = [f"Real backgrounds {rep['folder']}: the first {rep['n_samples']} clips of the test split on "
@@ -273,8 +307,13 @@ def report_table(rep: Mapping[str, Any]) -> str:
     for ph in cs[conds[0]]["per_phase"]:
         rows = [cs[c]["per_phase"][ph] for c in conds]
         out.append(f"| {ph} | {rows[0]['n']} | " + " | ".join(_pct(r["accuracy"]) for r in rows) + " |")
+    out += ["", "| hard negative in a no-fall clip | n | " + " | ".join(f"{c} called a fall" for c in conds) + " |",
+            "| --- | ---: |" + " ---: |" * len(conds)]
+    for k in cs[conds[0]]["per_hard_negative"]:
+        rows = [cs[c]["per_hard_negative"][k] for c in conds]
+        out.append(f"| {k} | {rows[0]['n']} | " + " | ".join(_pct(r["predicted_fall_rate"]) for r in rows) + " |")
     return "\n".join(out) + "\n"
 
 
-__all__ = ["CONDITIONS", "SHAKE", "SHAKE_NOTE", "ClipScores", "RealEvalError", "condition_config",
-           "condition_report", "evaluate_real_backgrounds", "report_table", "score_clips"]
+__all__ = ["CONDITIONS", "HARD_NEGATIVES", "SHAKE", "SHAKE_NOTE", "ClipScores", "RealEvalError", "condition_config",
+           "condition_report", "evaluate_real_backgrounds", "hard_negatives", "report_table", "score_clips"]
