@@ -119,6 +119,7 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 from thermalsynth_torch import load_config  # noqa: E402
 from thermalsynth_torch.augment import PhotometricJitter  # noqa: E402
+from thermalsynth_torch.checkpoint import checkpoint_dict  # noqa: E402
 from thermalsynth_torch.config import Config  # noqa: E402
 from thermalsynth_torch.dataset import ThermalSynthDataset  # noqa: E402
 from thermalsynth_torch.fall_map import (  # noqa: E402
@@ -318,7 +319,10 @@ def augment(x: torch.Tensor, kinds: tuple[str, ...], gen: torch.Generator) -> to
 # --------------------------------------------------------------------------- train and score
 
 
-def train_and_score(name: str, seed: int, cfg: Config, sets: dict) -> list[dict]:
+def train_and_score(name: str, seed: int, cfg: Config, sets: dict, save: Path | None = None) -> list[dict]:
+    """Train variant ``name`` with ``seed`` on ``sets["train"]`` and score it on the
+    other sets; with ``save`` also write its detector there as a checkpoint
+    ``evaluate.py`` reads (``{name}_seed{seed}.pt``; the config's own model only)."""
     spec = VARIANTS[name]
     tc = cfg.train
     for key in ("weight_decay", "lr", "fall_map_pos_weight"):
@@ -408,6 +412,10 @@ def train_and_score(name: str, seed: int, cfg: Config, sets: dict) -> list[dict]
             for avg in averages.values():
                 avg.update_parameters(model)
     seconds = time.perf_counter() - t0
+    if save is not None and "model" not in spec:
+        save.mkdir(parents=True, exist_ok=True)
+        torch.save(checkpoint_dict("best", model.backbone, tc.model, tc.num_classes, cfg.clip.n_frames, cfg, epoch=0,
+                                   best_val_acc=0.0), save / f"{name}_seed{seed}.pt")
     rows = []
     for label, net in [(f"{name}_raw" if averages else name, model), *averages.items()]:
         rows.append(score(net, label, seed, sets, {"train_clips": n_clips, "steps": fresh * per_fresh,
@@ -470,6 +478,9 @@ def main() -> None:
                     help="a config override for the training clips only (repeatable), after the --set ones: the "
                          "validation and real-composite clips stay those of the config (e.g. more hard negatives "
                          "in training, scored on the config's own mix)")
+    ap.add_argument("--save", type=Path, metavar="DIR",
+                    help="keep each trained detector as DIR/{variant}_seed{seed}.pt (evaluate.py reads it; its "
+                         "config is the one the clips were made with)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "recipe_variants.json")
     args = ap.parse_args()
     torch.set_num_threads(1)
@@ -489,7 +500,7 @@ def main() -> None:
     rows = []
     for seed in args.seeds:
         for name in args.variants:
-            for r in train_and_score(name, seed, cfg, sets):
+            for r in train_and_score(name, seed, cfg, sets, args.save):
                 r["overrides"] = list(args.overrides)
                 if args.train_overrides:
                     r["train_overrides"] = list(args.train_overrides)
