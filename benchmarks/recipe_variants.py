@@ -79,7 +79,7 @@ benchmarks/results/recipe_variants.json).
 
     python benchmarks/recipe_variants.py [--config configs/quick.yaml] [--train 10000] [--score 1500]
         [--real 1000] [--real-dir ../shared/data/ltd] [--seeds 0] [--variants base photo ...] [--cache DIR]
-        [--also-val DIR] [--set KEY=VALUE ...] [--train-set KEY=VALUE ...]
+        [--also-val DIR] [--set KEY=VALUE ...] [--train-set KEY=VALUE ...] [--save DIR]
 
 ``--train-set`` (repeatable) changes the training clips only, through the
 config's ``dataset.train_overrides`` (the validation and real-composite clips
