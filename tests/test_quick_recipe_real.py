@@ -31,6 +31,11 @@ N_CLIPS = 96
 # empty clips 1.0-2.1 % still and 1.0-8.2 % shaken over five runs, and 28 of these 96 still clips (29 %) in a CI
 # run.
 MAX_FALSE_ALARM_RATE = {"still": 0.05, "shaken": 0.15}
+# The empty clips without any hard negative (no gull, glint, boat or floating object): what the real water alone
+# makes the model call. 0 of these 55 clips for the three seeds of the shipped recipe, still and shaken; the lottery
+# seed of benchmarks/recipe_variants.py (10,000 clips, README "Where the false alarms come from") calls 15 / 5 of
+# them falls (and 20.9 % / 10.2 % of its 1,000 test clips' no-fall clips without a hard negative).
+MAX_REAL_WATER_FALSE_ALARM_RATE = 0.05
 
 
 @pytest.mark.skipif(not (LTD.is_dir() and CHECKPOINT.is_file()),
@@ -46,3 +51,8 @@ def test_quick_recipe_false_alarms_on_empty_real_water():
         fa = rep["conditions"][condition]["false_alarm_empty"]
         assert fa["n"] == N_CLIPS
         assert fa["rate"] <= bound, f"{condition}: {fa['false_alarms']} false alarms in {fa['n']} empty real clips"
+        water = rep["conditions"][condition]["per_hard_negative"]["none"]
+        assert water["n"] >= N_CLIPS // 2  # most empty clips hold no hard negative
+        assert water["predicted_fall_rate"] <= MAX_REAL_WATER_FALSE_ALARM_RATE, (
+            f"{condition}: {water['n_predicted_fall']} of {water['n']} empty real clips without a hard negative "
+            "called falls: the real water alone fires")
