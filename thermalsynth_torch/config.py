@@ -845,8 +845,7 @@ def _with_train_overrides(cfg: Config) -> Config:
         except ConfigError as e:
             raise ConfigError(f"{key}: {e}") from None
         path = text.split("=", 1)[0].strip()
-        bad = [f for f in TRAIN_OVERRIDE_FORBIDDEN if path == f or path.startswith(f + ".")]
-        if bad:
+        if any(path == f or path.startswith(f + ".") for f in TRAIN_OVERRIDE_FORBIDDEN):
             raise ConfigError(f"{key}: {path!r} cannot differ between the splits (not allowed: "
                               f"{', '.join(TRAIN_OVERRIDE_FORBIDDEN)})")
         data = _deep_merge(data, update)

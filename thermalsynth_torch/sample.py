@@ -970,13 +970,11 @@ def render_sample_steps(cfg: Config, st: WorkerState, rng: np.random.Generator, 
                                         np.maximum(drawn.mask, occlusion[None]),
                                         np.random.default_rng(int(rng.integers(2**63))))
     sensor = None
-    # The sensor's seed is drawn whether the sensor is on or not, so that the
-    # distractors after it are the same clip for clip with it on and off (the
-    # still and shaken real-background conditions show the same gulls).
+    # The sensor draws from a generator of its own, seeded whether it is on or not, so that
+    # switching it on or off leaves every other draw as it was, the distractors after it
+    # included (the still and shaken real-background conditions show the same gulls).
     sensor_seed = int(rng.integers(2**63))
     if cfg.sensor.enabled:
-        # Drawn last, from a generator of its own, so that switching the sensor
-        # model on or off leaves every other draw of the sample as it was.
         sensor = SensorParams.sample(np.random.default_rng(sensor_seed), cfg.sensor, t)
     distractors, distractor_masks = None, {}
     if cfg.distractors.active:
