@@ -204,3 +204,11 @@ ripples:                    # the water's answer to a fall: splash and rings (th
   splash_duration_s: [0.3, 1.0]
   bob_period_s: [1.0, 2.5]
   bob_amplitude_levels: [0.5, 3.0]
+weather:                    # mist and rain over the whole clip (thermalsynth_torch/weather.py): off here too (README, "Mist and rain": trained with them, no gain measured)
+  mist_probability: 0.0     # share of clips seen through mist: Koschmieder over each pixel's distance, the gain restretching
+  mist_visibility_m: [400.0, 4000.0]
+  mist_lwir_ratio: [0.3, 1.0]
+  mist_restretch: [0.0, 1.0]
+  rain_probability: 0.0     # share of clips with the drops' speckle on the water
+  rain_rate_mm_h: [0.5, 10.0]
+  rain_levels: [1.0, 4.0]

@@ -540,6 +540,33 @@ class DistractorConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class WeatherConfig:
+    """Mist and rain over the whole clip (``thermalsynth_torch.weather``), after
+    the people, reflections, ripples and distractors and before the sensor
+    model; the label is decided before them. Both probabilities 0 (the
+    built-in default, the paper presets) draw nothing. Ranges are drawn per
+    clip: visibility and rain rate log-uniformly, the rest uniformly. Not
+    calibrated against real misty or rainy frames (docs/backgrounds.md)."""
+
+    mist_probability: float = _f(0.0, ge=0.0, le=1.0, doc="share of clips seen through mist")
+    mist_visibility_m: tuple = _f((400.0, 4000.0), range=True, ge=50.0, le=100000.0,
+                                  doc="meteorological (visible-band) visibility of the mist, metres (log-uniform)")
+    mist_lwir_ratio: tuple = _f((0.3, 1.0), range=True, gt=0.0, le=2.0,
+                                doc="8-14 um extinction over the visible band's (haze 0.3, fog of large drops 1)")
+    mist_restretch: tuple = _f((0.0, 1.0), range=True, ge=0.0, le=1.0,
+                               doc="how far the camera's gain restores the frame's span after the mist, 0..1")
+    rain_probability: float = _f(0.0, ge=0.0, le=1.0, doc="share of clips with rain on the water")
+    rain_rate_mm_h: tuple = _f((0.5, 10.0), range=True, gt=0.0, le=100.0, doc="rain rate, mm/h (log-uniform)")
+    rain_levels: tuple = _f((1.0, 4.0), range=True, ge=0.0, le=20.0,
+                            doc="the drops' speckle on the water for 1 mm/h at 80 deg incidence, std in 8-bit levels")
+
+    @property
+    def active(self) -> bool:
+        """Mist or rain switched on (only then does a sample draw its weather)."""
+        return self.mist_probability > 0.0 or self.rain_probability > 0.0
+
+
+@dataclasses.dataclass(frozen=True)
 class Config:
     """Root of the configuration tree."""
 
@@ -560,6 +587,7 @@ class Config:
     demo: DemoConfig = _f(factory=DemoConfig)
     distractors: DistractorConfig = _f(factory=DistractorConfig)
     ripples: RipplesConfig = _f(factory=RipplesConfig)
+    weather: WeatherConfig = _f(factory=WeatherConfig)
 
     def to_dict(self) -> dict:
         """Plain nested dict (lists for tuples), suitable for YAML/JSON."""

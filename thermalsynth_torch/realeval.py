@@ -42,7 +42,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import os
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from typing import Any
 
 import numpy as np
@@ -81,8 +81,9 @@ class RealEvalError(ConfigError):
 
 
 def condition_config(cfg: Config, folder: str | os.PathLike, condition: str) -> Config:
-    """``cfg`` with the backgrounds taken from the stills in ``folder`` and the
-    ``sensor`` section of ``condition`` (:data:`CONDITIONS`).
+    """``cfg`` with the backgrounds taken from the stills in ``folder``, the
+    ``sensor`` section of ``condition`` (:data:`CONDITIONS`) and no mist or rain
+    (``weather``: the frames are real, their weather too).
 
     Raises:
         RealEvalError: ``folder`` is missing, not a folder or holds no image.
@@ -90,6 +91,8 @@ def condition_config(cfg: Config, folder: str | os.PathLike, condition: str) -> 
     data = cfg.to_dict()
     data["background"] = {**data["background"], "source": "stills", "path": os.fspath(folder)}
     data["sensor"] = {**data["sensor"], **CONDITIONS[condition]}
+    # The real frames bring their own air: no synthetic mist or rain over them.
+    data["weather"] = {**data["weather"], "mist_probability": 0.0, "rain_probability": 0.0}
     out = config_from_dict(data)
     try:
         check_source(out)
@@ -165,23 +168,33 @@ def score_clips(model: torch.nn.Module, cfg: Config, n: int, batch_size: int, wo
     DataLoader with ``workers`` workers (one torch thread each; blocks of
     ``batch_size`` samples), in index order."""
     loader = meta_loader(cfg, "test", n, batch_size, workers)
-    meta: dict[int, tuple[str, str, str, str]] = {}
 
-    def batches() -> Iterator[tuple[torch.Tensor, list[int], list[str]]]:
+    def batches() -> Iterator[tuple]:
         it = iter(loader)
         while True:
             with torch_threads(1) if workers == 0 else contextlib.nullcontext():
                 batch = next(it, None)  # rendered here without workers
             if batch is None:
                 return
-            x, y, i, k, b, ph, neg = batch
+            yield batch
+
+    return scores_of_batches(model, batches(), device)
+
+
+def scores_of_batches(model: torch.nn.Module, batches: Iterable[tuple], device: torch.device) -> ClipScores:
+    """:class:`ClipScores` of ``model`` over the batches of :func:`meta_loader`
+    (made once, they can be scored by several models), in index order."""
+    meta: dict[int, tuple[str, str, str, str]] = {}
+
+    def model_batches() -> Iterator[tuple[torch.Tensor, list[int], list[str]]]:
+        for x, y, i, k, b, ph, neg in batches:
             meta.update(zip(i.tolist(), zip(k, b, ph, neg, strict=True), strict=True))
             yield x, y.tolist(), [str(v) for v in i.tolist()]
 
     was_training = model.training
     model.eval()
     try:
-        sc = score_batches(model, batches(), device)
+        sc = score_batches(model, model_batches(), device)
     finally:
         model.train(was_training)
     index = np.asarray([int(v) for v in sc.idents], np.int64)

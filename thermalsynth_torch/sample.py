@@ -59,6 +59,7 @@ from .scene import HarbourScene
 from .sensor import SensorParams, apply_sensor, log_uniform, shaken_homographies
 from .shader import MATERIAL_EMISSIVITY, PAPER_BODY_TEMPERATURE_K, blend_emissivity, color_emissivity, luminance
 from .warp import water_warp, water_warp_opencv
+from .weather import WeatherParams, apply_weather
 from .worker import WorkerState, occluder_meshes  # noqa: F401  (occluder_meshes: re-exported, it lived here)
 
 PAPER_EMISSIVITY = MATERIAL_EMISSIVITY["paper_uniform"]
@@ -705,6 +706,7 @@ class SampleMeta:
     phase: str = ""
     fall_map: np.ndarray | None = None
     scene_map: np.ndarray | None = None
+    weather: dict[str, float] = dataclasses.field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         """The fields as a dict that ``torch.utils.data.default_collate`` batches.
@@ -723,7 +725,9 @@ class SampleMeta:
         and ``water_c`` NaN unless ``people.preset`` is ``insulated``; ``phase``
         ``""`` and ``fall_map`` all False without a fall; ``scene_map`` bool
         (len(MAP_CLASSES), height, width) (:func:`~thermalsynth_torch.fall_map.scene_map`;
-        all False where the sample was made without it).
+        all False where the sample was made without it); ``weather`` the mist and
+        rain drawn (:meth:`~thermalsynth_torch.weather.WeatherParams.as_dict`;
+        all NaN without them).
         """
         t = self.mask.shape[0]
         geom = self.person_geometry
@@ -749,10 +753,12 @@ class SampleMeta:
             "scene_map": self.scene_map if self.scene_map is not None or self.fall_map is None
             else np.zeros((len(MAP_CLASSES), *self.fall_map.shape), bool),
             "distractors": {k: int(self.distractors.get(k, 0)) for k in DISTRACTOR_KINDS},
+            "weather": {k: float(self.weather.get(k, math.nan)) for k in WEATHER_KEYS},
         }
 
 
 _BODY_KEYS = tuple(f.name for f in dataclasses.fields(Phenotype))
+WEATHER_KEYS = tuple(WeatherParams().as_dict())
 
 
 DISTRACTOR_MAP_COVERAGE = 0.1
@@ -987,6 +993,15 @@ def render_sample_steps(cfg: Config, st: WorkerState, rng: np.random.Generator, 
                                    person_mask=None if drawn is None else drawn.mask, person_depth_m=depth,
                                    return_masks=scene_map)
         comp_np, distractor_masks = drawn_d if scene_map else (drawn_d, {})
+    weather = None
+    if cfg.weather.active:
+        # Drawn last, from a generator of its own: switching the weather on leaves every other draw, the
+        # label and its contrast as they were (the label is decided before the mist fades it).
+        weather = WeatherParams.sample(np.random.default_rng(int(rng.integers(2**63))), cfg.weather)
+        people_distance = None if geom is None else np.linalg.norm(
+            geom.com_world - st.scene.camera.center[None, :], axis=1)
+        comp_np = apply_weather(comp_np, weather, st.weather_geometry(), cfg.motion.frame_interval_s,
+                                 None if drawn is None else drawn.mask, people_distance)
     clip = warp_clip(comp_np, st, cfg, sensor)
     timer.lap("warp")
     meta = SampleMeta(label=label, kind="empty" if person is None else person.kind, background_id=bg.clip_id,
@@ -1003,6 +1018,8 @@ def render_sample_steps(cfg: Config, st: WorkerState, rng: np.random.Generator, 
     meta.n_bystanders = max(len(crowd) - 1, 0)
     if distractors is not None:
         meta.distractors = distractors.counts()
+    if weather is not None:
+        meta.weather = weather.as_dict()
     if person is not None:
         meta.body = person.phenotype
         meta.lod = person.lod

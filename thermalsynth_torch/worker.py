@@ -23,6 +23,7 @@ from .render import RenderMesh
 from .scene import HarbourScene
 from .shader import ThermalShader
 from .warp import water_homography
+from .weather import SceneDistances, scene_distance_m
 
 
 def occluder_meshes(scene: HarbourScene) -> list[RenderMesh]:
@@ -56,6 +57,16 @@ class WorkerState:
     bg_cache: collections.OrderedDict[int, BackgroundClip]
     pid: int
     body_pool: BodyPool | None = None
+    scene_distances: SceneDistances | None = None
+
+    def weather_geometry(self) -> SceneDistances:
+        """The scene's distances per pixel (:func:`~thermalsynth_torch.weather.scene_distance_m`),
+        made on first use: only clips with mist or rain need them."""
+        if self.scene_distances is None:
+            sc = self.scene
+            self.scene_distances = scene_distance_m(sc.camera, sc.frame_size, sc.drop_m, sc.wall_batter_m,
+                                                    sc.occlusion_mask)
+        return self.scene_distances
 
     def pool(self, cfg: Config) -> BodyPool:
         """The worker's :class:`~thermalsynth_torch.body_pool.BodyPool` for ``cfg`` (made or remade when
