@@ -185,6 +185,8 @@ distractors:                # hard negatives in the water crop (thermalsynth_tor
   floating_size_m: [0.2, 1.0]
   floating_drift_m_s: [0.0, 0.5]
   floating_contrast: [-15.0, 25.0]
+  floating_ambient_ratio: 0.0   # share of floating objects at a temperature between the air's and the water's (the display's level, like a cold mannequin afloat)
+  floating_ambient_mix: [0.0, 1.0]
   boat_length_m: [3.0, 6.0]
   boat_speed_m_s: [1.0, 4.0]
   boat_hot_contrast: [40.0, 150.0]

@@ -304,3 +304,65 @@ def test_masks_per_kind_are_what_was_drawn_and_together_the_distractor_mask(scen
         union = np.max(list(masks.values()), axis=0) if masks else np.zeros(frames.shape, np.float32)
         np.testing.assert_array_equal(union, distractor_mask(params, scene))
     assert seen == set(KINDS)
+
+
+def test_ambient_floating_objects_take_the_display_level_not_the_water_contrast(scene):
+    # distractors.floating_ambient_ratio: an object at a temperature between the air's and the water's, shown by
+    # the agc display. By hand: level = base + L + G eps sigma (T^4 - T_air^4), T = air + mix (water - air).
+    from thermalsynth_torch.distractors import AmbientDisplay
+
+    air, water = 268.15, 277.15  # -5 C air over +4 C water: an object at the air's temperature is dark
+    amb = AmbientDisplay(np.array([120.0]), 0.0, 3.16, air, water, 0.95)
+    assert amb.level_at(0, 0.0) == pytest.approx(120.0)
+    t = air + 0.5 * (water - air)
+    assert amb.level_at(0, 0.5) == pytest.approx(120.0 + 3.16 * 0.95 * 5.6704e-8 * (t**4 - air**4))
+    assert amb.level_at(0, 1.0) == pytest.approx(120.0 + 3.16 * 0.95 * 5.6704e-8 * (water**4 - air**4))
+    ball = Floating("ball", tuple(ray_to_plane(scene, (40.0, 250.0), -scene.drop_m)), 0, 0.0, 0.0, 0.8, 20.0,
+                    bob_amp_m=0.0, ambient_mix=0.0)
+    none = np.zeros(scene.frame_size, bool)
+    m = distractor_mask(_single(ball, 1), scene, occlusion=none)[0]
+    for water_level in (150.0, 200.0):  # the water's level does not move it: the display does
+        frames = np.full((1, *scene.frame_size), water_level, np.float32)
+        out = draw_distractors(frames, _single(ball, 1), scene, occlusion=none, ambient=amb)
+        assert np.abs(out[0][m > 0.999] - 120.0).max() < 1e-3
+        assert np.array_equal(out[0][m == 0], frames[0][m == 0])
+    with pytest.raises(ValueError, match="floating_ambient_ratio"):
+        draw_distractors(frames, _single(ball, 1), scene, occlusion=none)
+
+
+def test_ambient_share_and_mix_range_are_honoured(scene):
+    # the config itself refuses the share without the agc display (next test): the section alone here
+    cfg = dataclasses.replace(_on("floating"), floating_ambient_ratio=0.4, floating_ambient_mix=(0.2, 0.6))
+    rng = np.random.default_rng(0)
+    objs = [o for _ in range(400) for o in DistractorParams.sample(rng, cfg, scene, 3, DT).items]
+    mixes = [o.ambient_mix for o in objs if o.ambient_mix is not None]
+    assert len(mixes) / len(objs) == pytest.approx(0.4, abs=0.05)
+    assert 0.2 <= min(mixes) and max(mixes) <= 0.6
+    off = DistractorParams.sample(np.random.default_rng(0), _on("floating"), scene, 3, DT)
+    assert all(o.ambient_mix is None for o in off.items)
+
+
+def test_ambient_floating_objects_need_the_agc_display():
+    with pytest.raises(ConfigError, match="distractors.floating_ambient_ratio"):
+        load_config(None, ["distractors.floating_ambient_ratio=0.5", "distractors.floating_probability=0.2"])
+
+
+def test_ambient_floating_objects_in_a_sample():
+    # configs/quick.yaml with every clip holding floating objects at the ambient temperature: the sample draws
+    # them from the clip's display; the label, the person and the other draws are those of the contrast mode's.
+    from thermalsynth_torch.dataset import ThermalSynthDataset
+
+    from conftest import REPO
+
+    base = ["distractors.floating_probability=1", "motion.fall_ratio=0.5", "dataset.epoch_size=4"]
+    mk = [ThermalSynthDataset(load_config(REPO / "configs" / "quick.yaml", base + extra), split="train",
+                              num_samples=4, return_meta=True)
+          for extra in ([], ["distractors.floating_ambient_ratio=1"])]
+    changed = 0
+    for i in range(4):
+        (xa, ya, ma), (xb, yb, mb) = mk[0].sample(i), mk[1].sample(i)
+        assert ya == yb and ma["tries"] == mb["tries"] and ma["visible_px"] == mb["visible_px"]
+        assert ma["distractors"]["floating"] >= 1
+        assert np.isfinite(xb.numpy()).all() and 0.0 <= float(xb.min()) and float(xb.max()) <= 1.0
+        changed += not np.array_equal(xa.numpy(), xb.numpy())
+    assert changed >= 3

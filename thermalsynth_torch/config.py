@@ -513,6 +513,12 @@ class DistractorConfig:
     floating_drift_m_s: tuple = _f((0.0, 0.5), range=True, ge=0.0, le=5.0, doc="floating drift speed, m/s")
     floating_contrast: tuple = _f((-15.0, 25.0), range=True, ge=-255.0, le=255.0,
                                   doc="floating object contrast, levels (near water temperature)")
+    floating_ambient_ratio: float = _f(0.0, ge=0.0, le=1.0,
+                                       doc="share of floating objects shown by the camera's display at a temperature "
+                                           "between the air's and the water's, like a cold mannequin afloat, instead "
+                                           "of at floating_contrast over the water (needs shader.display: agc)")
+    floating_ambient_mix: tuple = _f((0.0, 1.0), range=True, ge=0.0, le=1.0,
+                                     doc="where such an object's temperature lies: air's (0) to water's (1)")
     boat_length_m: tuple = _f((3.0, 6.0), range=True, gt=0.5, le=30.0, doc="boat length, metres")
     boat_speed_m_s: tuple = _f((1.0, 4.0), range=True, ge=0.0, le=20.0, doc="boat speed, m/s")
     boat_hot_contrast: tuple = _f((40.0, 150.0), range=True, ge=-255.0, le=255.0,
@@ -831,6 +837,10 @@ def _validate_semantics(cfg: Config) -> None:
         raise ConfigError(f"people.mannequin_ratio: {cfg.people.mannequin_ratio} needs shader.display: agc (the "
                           f"paper's screen composite shows every body warmer than the scene), got "
                           f"{cfg.shader.display!r}")
+    if cfg.distractors.floating_ambient_ratio > 0 and cfg.shader.display != "agc":
+        raise ConfigError(f"distractors.floating_ambient_ratio: {cfg.distractors.floating_ambient_ratio} needs "
+                          f"shader.display: agc (the level of an object at the air's temperature is the "
+                          f"camera's display of it), got {cfg.shader.display!r}")
     if cfg.people.bystander_ratio > 0 and not cfg.motion.no_fall_kinds:
         raise ConfigError("people.bystander_ratio: bystanders take motion.no_fall_kinds, which is empty")
     if cfg.shader.display == "agc" and cfg.people.preset != "insulated":

@@ -79,6 +79,35 @@ class Part:
     depth: float
 
 
+STEFAN_BOLTZMANN = 5.6704e-8
+"""W m^-2 K^-4, the shader's value (kept here: this module is numpy only)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class AmbientDisplay:
+    """How the camera's ``agc`` display shows a surface at a given temperature in
+    one clip (:func:`~thermalsynth_torch.display.scene_relative_levels` in numpy):
+    ``base_levels`` (T,) the level of the scene's ambient per frame (the
+    background's median), ``level`` the shader's offset (8-bit levels),
+    ``gain`` 8-bit levels per W m^-2 above the scene's (the shader's gain times
+    the conditions' gain factor), ``air_k`` and ``water_k`` kelvin,
+    ``emissivity`` of the object's surface in [0, 1]."""
+
+    base_levels: np.ndarray
+    level: float
+    gain: float
+    air_k: float
+    water_k: float
+    emissivity: float = 0.95
+
+    def level_at(self, k: int, mix: float) -> float:
+        """8-bit level (unclipped) in frame ``k`` of a surface ``mix`` in [0, 1] of the way from
+        the air's temperature to the water's."""
+        t = self.air_k + float(mix) * (self.water_k - self.air_k)
+        radiance = self.emissivity * STEFAN_BOLTZMANN * (t**4 - self.air_k**4)
+        return float(self.base_levels[k]) + self.level + self.gain * radiance
+
+
 def _water_z(scene) -> float:
     return -float(scene.drop_m)
 
@@ -328,7 +357,11 @@ class Floating:
     ``size_m`` long, ``width_m`` wide, ``freeboard_m`` out of the water, yawed
     ``heading_rad``); it drifts at ``drift_m_s`` along ``heading_rad`` and bobs
     ``bob_amp_m`` with period ``bob_period_s``; ``contrast`` near 0 (water
-    temperature, a few kelvin either way), 8-bit levels."""
+    temperature, a few kelvin either way), 8-bit levels. With ``ambient_mix``
+    (``distractors.floating_ambient_ratio`` of them) it is instead at the
+    temperature that fraction of the way from the air's to the water's, shown
+    by the camera's display (:class:`AmbientDisplay`): in winter, over water
+    warmer than the air, as dark as a cold mannequin afloat."""
 
     CONTRAST = (-15.0, 25.0)
     SIZE_M = (0.2, 1.0)
@@ -346,6 +379,7 @@ class Floating:
     bob_amp_m: float = 0.03
     bob_period_s: float = 2.5
     bob_phase: float = 0.0
+    ambient_mix: float | None = None
     kind: str = "floating"
 
     @classmethod
@@ -358,13 +392,17 @@ class Floating:
         drift = _u(rng, cfg.floating_drift_m_s)
         width, freeboard = size * float(rng.uniform(0.15, 0.5)), float(rng.uniform(0.03, 0.1))
         bob = (float(rng.uniform(0.01, 0.06)), float(rng.uniform(1.5, 4.0)), float(rng.uniform(0, 2 * math.pi)))
+        ratio = float(getattr(cfg, "floating_ambient_ratio", 0.0))
+        mix = None  # drawn only when the share is on: the stream of the objects is as before at 0
+        if ratio > 0.0 and rng.uniform() < ratio:
+            mix = _u(rng, cfg.floating_ambient_mix)
         for _ in range(MAX_TRIES):
             k0 = int(rng.integers(n_frames))
             a, b = float(rng.uniform()), float(rng.uniform())
             p = ray_to_plane(scene, _crop_point(scene, a, b), _water_z(scene))
             if p is None or not _heading_toward_quay_ok(p[0], 0.5 * size, scene.wall_batter_m):
                 continue
-            f = cls(shape, tuple(map(float, p)), k0, heading, drift, size, contrast, width, freeboard, *bob)
+            f = cls(shape, tuple(map(float, p)), k0, heading, drift, size, contrast, width, freeboard, *bob, mix)
             if any(_visible_at(scene, occlusion, f.position((k - k0) * dt), size) for k in range(n_frames)):
                 return f
         return None
@@ -703,7 +741,7 @@ def _groups_at(d: Distractor, scene, k: int, dt: float) -> list[tuple[Part, ...]
 
 def _frame_layers(params: DistractorParams, scene, k: int, occlusion: np.ndarray,
                   person_mask: np.ndarray | None, person_depth_m: np.ndarray | None):
-    """Per group, far first: its object's kind and its parts' (slices, visible coverage, contrast)."""
+    """Per group, far first: its object's kind, its parts' (slices, visible coverage, contrast) and the object."""
     h, w = scene.frame_size
     groups = []
     for d in params.items:
@@ -720,9 +758,9 @@ def _frame_layers(params: DistractorParams, scene, k: int, occlusion: np.ndarray
                 layers.append((sl, cov, part.contrast))
             if layers:
                 depth = min(p.depth for p in g)
-                groups.append((depth, d.kind, layers))
+                groups.append((depth, d.kind, layers, d))
     groups.sort(key=lambda x: -x[0])
-    return [(kind, layers) for _, kind, layers in groups]
+    return [(kind, layers, d) for _, kind, layers, d in groups]
 
 
 def _local_level(frame: np.ndarray, layers) -> float:
@@ -755,7 +793,8 @@ def _check_frames(frames: np.ndarray, params: DistractorParams, scene) -> np.nda
 
 def draw_distractors(frames: np.ndarray, params: DistractorParams, scene, occlusion: np.ndarray | None = None,
                      person_mask: np.ndarray | None = None, person_depth_m: np.ndarray | None = None,
-                     return_masks: bool = False) -> np.ndarray | tuple[np.ndarray, dict[str, np.ndarray]]:
+                     return_masks: bool = False, ambient: AmbientDisplay | None = None
+                     ) -> np.ndarray | tuple[np.ndarray, dict[str, np.ndarray]]:
     """``frames`` (T, H, W), 8-bit levels, with the distractors drawn: a new
     float32 array clipped to [0, 255] (the input when there are none, copied).
 
@@ -767,23 +806,31 @@ def draw_distractors(frames: np.ndarray, params: DistractorParams, scene, occlus
     each drawn kind's visible coverage, ``{kind: (T, H, W) float32 in [0, 1]}``
     (the largest over its parts; kinds with nothing in view left out), from the
     same rasters: what :func:`distractor_mask` gives for all kinds together.
+    Floating objects with an ``ambient_mix`` take their level from ``ambient``
+    (:class:`AmbientDisplay`), not from their contrast over the water; a
+    ValueError when there are such objects and no ``ambient``.
     """
     f = _check_frames(frames, params, scene)
+    if ambient is None and any(getattr(d, "ambient_mix", None) is not None for d in params.items):
+        raise ValueError("floating objects at the ambient temperature (distractors.floating_ambient_ratio) need "
+                         "the clip's display (ambient=AmbientDisplay(...)) to be drawn")
     out = f.astype(np.float32, copy=True)
     masks: dict[str, np.ndarray] = {}
     if params.items:
         occ = scene.occlusion_mask if occlusion is None else np.asarray(occlusion, bool)
         for k in range(params.n_frames):
             src = f[k].astype(np.float32)
-            for kind, layers in _frame_layers(params, scene, k, occ, person_mask, person_depth_m):
-                level = _local_level(src, layers)
+            for kind, layers, obj in _frame_layers(params, scene, k, occ, person_mask, person_depth_m):
+                mix = getattr(obj, "ambient_mix", None)
+                level = _local_level(src, layers) if mix is None else None
                 m = None
                 if return_masks:
                     m = masks.get(kind)
                     if m is None:
                         m = masks[kind] = np.zeros(f.shape, np.float32)
                 for sl, cov, contrast in layers:
-                    out[k][sl] = out[k][sl] * (1.0 - cov) + np.float32(level + contrast) * cov
+                    value = level + contrast if mix is None else ambient.level_at(k, mix)
+                    out[k][sl] = out[k][sl] * (1.0 - cov) + np.float32(value) * cov
                     if m is not None:
                         np.maximum(m[k][sl], cov, out=m[k][sl])
         np.clip(out, 0.0, 255.0, out=out)
@@ -798,7 +845,7 @@ def distractor_mask(params: DistractorParams, scene, occlusion: np.ndarray | Non
     out = np.zeros((params.n_frames, h, w), np.float32)
     occ = scene.occlusion_mask if occlusion is None else np.asarray(occlusion, bool)
     for k in range(params.n_frames):
-        for _, layers in _frame_layers(params, scene, k, occ, person_mask, person_depth_m):
+        for _, layers, _ in _frame_layers(params, scene, k, occ, person_mask, person_depth_m):
             for sl, cov, _ in layers:
                 out[k][sl] = np.maximum(out[k][sl], cov)
     return out

@@ -33,7 +33,7 @@ from .crowd import (
 )
 from .display import Appearance, ThermalConditions, agc_gain_factor, scene_relative_levels
 from .distractors import KINDS as DISTRACTOR_KINDS
-from .distractors import DistractorParams, draw_distractors
+from .distractors import AmbientDisplay, DistractorParams, draw_distractors
 from .fall_map import MAP_CLASSES, fall_map
 from .fall_map import scene_map as scene_map_of
 from .motion import (
@@ -989,9 +989,15 @@ def render_sample_steps(cfg: Config, st: WorkerState, rng: np.random.Generator, 
         distractors = DistractorParams.sample(np.random.default_rng(int(rng.integers(2**63))), cfg.distractors,
                                               st.scene, t, cfg.motion.frame_interval_s, occlusion=occlusion)
         depth = None if geom is None else st.scene.camera.project(geom.com_world)[1]
+        ambient = None
+        if cond is not None and cfg.shader.display == "agc":
+            # the display of the person's shading (shade_agc), without the person's own contrast multiplier
+            base = float(np.median(frames[0]))
+            ambient = AmbientDisplay(np.full(t, base), cfg.shader.level, cfg.shader.gain * agc_gain_factor(cond),
+                                     cond.air_k, cond.water_k)
         drawn_d = draw_distractors(comp_np, distractors, st.scene, occlusion=occlusion,
                                    person_mask=None if drawn is None else drawn.mask, person_depth_m=depth,
-                                   return_masks=scene_map)
+                                   return_masks=scene_map, ambient=ambient)
         comp_np, distractor_masks = drawn_d if scene_map else (drawn_d, {})
     weather = None
     if cfg.weather.active:
