@@ -187,6 +187,7 @@ distractors:                # hard negatives in the water crop (thermalsynth_tor
   floating_contrast: [-15.0, 25.0]
   floating_ambient_ratio: 0.0   # share of floating objects at a temperature between the air's and the water's (the display's level, like a cold mannequin afloat)
   floating_ambient_mix: [0.0, 1.0]
+  floating_ambient_gain: [0.5, 2.0]
   boat_length_m: [3.0, 6.0]
   boat_speed_m_s: [1.0, 4.0]
   boat_hot_contrast: [40.0, 150.0]

@@ -317,6 +317,17 @@ def test_ambient_floating_objects_take_the_display_level_not_the_water_contrast(
     t = air + 0.5 * (water - air)
     assert amb.level_at(0, 0.5) == pytest.approx(120.0 + 3.16 * 0.95 * 5.6704e-8 * (t**4 - air**4))
     assert amb.level_at(0, 1.0) == pytest.approx(120.0 + 3.16 * 0.95 * 5.6704e-8 * (water**4 - air**4))
+    # against the display's own (torch) formula, the person's shading uses it
+    import torch
+
+    from thermalsynth_torch.display import scene_relative_levels
+    low = AmbientDisplay(np.array([60.0]), 5.0, 3.16, air, water, 0.95)
+    for mix, g in ((0.3, 1.0), (0.5, 1.3)):  # unclipped levels (the display clips to [0, 255])
+        ref = scene_relative_levels(torch.tensor([0.95], dtype=torch.float64),
+                                    torch.tensor([air + mix * (water - air)], dtype=torch.float64), air, 3.16 * g,
+                                    5.0, 60.0)
+        assert 0.0 < float(ref[0]) < 255.0
+        assert low.level_at(0, mix, g) == pytest.approx(float(ref[0]), abs=1e-6)
     ball = Floating("ball", tuple(ray_to_plane(scene, (40.0, 250.0), -scene.drop_m)), 0, 0.0, 0.0, 0.8, 20.0,
                     bob_amp_m=0.0, ambient_mix=0.0)
     none = np.zeros(scene.frame_size, bool)
@@ -338,6 +349,8 @@ def test_ambient_share_and_mix_range_are_honoured(scene):
     mixes = [o.ambient_mix for o in objs if o.ambient_mix is not None]
     assert len(mixes) / len(objs) == pytest.approx(0.4, abs=0.05)
     assert 0.2 <= min(mixes) and max(mixes) <= 0.6
+    gains = [o.ambient_gain for o in objs if o.ambient_mix is not None]
+    assert 0.5 <= min(gains) and max(gains) <= 2.0 and float(np.median(gains)) == pytest.approx(1.0, rel=0.15)
     off = DistractorParams.sample(np.random.default_rng(0), _on("floating"), scene, 3, DT)
     assert all(o.ambient_mix is None for o in off.items)
 

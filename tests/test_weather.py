@@ -100,9 +100,23 @@ def test_distances_match_the_pinhole_projection(scene, geom, point, surface):
     assert near.min() - 1e-3 <= true <= near.max() + 1e-3
     assert geom.surface[r, c] == surface
     if surface == WATER:
-        # its cosine to the vertical: the camera's height over the water over the distance
-        assert geom.cos_incidence[r, c] == pytest.approx((scene.camera.center[2] + 2.5) / geom.distance_m[r, c],
-                                                         rel=1e-4)
+        # its cosine to the vertical, from the world point: the camera's height over it over the distance
+        cos_true = (scene.camera.center[2] - point[2]) / true
+        cos_near = geom.cos_incidence[r - 1:r + 2, c - 1:c + 2]
+        assert cos_near.min() - 1e-4 <= cos_true <= cos_near.max() + 1e-4
+
+
+def test_the_wall_between_the_edge_and_the_water(scene, geom):
+    # A point on the sloped wall (X = batter / drop * Z), halfway down: the map sees the wall there (quay
+    # label, its distance), not the water behind it.
+    k = scene.wall_batter_m / scene.drop_m
+    point = np.array([k * -1.25, 22.0, -1.25])
+    u, v = _project(scene, [point])[0]
+    c, r = int(round(u)), int(round(v))
+    near = geom.distance_m[r - 1:r + 2, c - 1:c + 2]
+    true = float(np.linalg.norm(point - scene.camera.center))
+    assert near.min() - 1e-3 <= true <= near.max() + 1e-3
+    assert geom.surface[r, c] == QUAY
 
 
 def test_the_sky_and_the_far_shore_end_at_500_m_and_occluders_are_near(scene, geom):
@@ -124,10 +138,10 @@ def test_rain_speckle_is_on_the_water_only_and_carries_over_by_the_ring_life(geo
         x = rain_speckle(np.random.default_rng(1), 2, dt, flat, np.full_like(flat, 0.5), 1.0, 1.0)
         r = float(np.corrcoef(x[0].ravel(), x[1].ravel())[0, 1])
         assert r == pytest.approx(math.exp(-dt / RING_LIFE_S), abs=0.03)
-    # the standard deviation: levels * sqrt(rate) * amplitude, for rings under a pixel and over three
-    for ring_px in (0.5, 4.0):
+    # the standard deviation: levels * sqrt(rate) * amplitude, for rings under a pixel, over three and between
+    for ring_px in (0.5, 2.0, 4.0):
         x = rain_speckle(np.random.default_rng(2), 1, 0.04, flat * 0.5, np.full_like(flat, ring_px), 9.0, 2.0)
-        assert float(x.std()) == pytest.approx(2.0 * 3.0 * 0.5, rel=0.1)
+        assert float(x[0, 20:-20, 20:-20].std()) == pytest.approx(2.0 * 3.0 * 0.5, rel=0.04)
     with pytest.raises(ValueError, match="dt_s"):
         rain_speckle(np.random.default_rng(0), 2, 0.0, flat, flat, 1.0, 1.0)
 
@@ -144,6 +158,32 @@ def test_people_pixels_are_as_far_as_the_person(geom):
     person = apply_weather(f, p, geom, 0.04, mask, np.array([20.0]))
     assert plain[0, far[0], far[1]] == pytest.approx(100.0 + 100.0 * math.exp(-beta * 500.0), abs=1e-3)
     assert person[0, far[0], far[1]] == pytest.approx(100.0 + 100.0 * math.exp(-beta * 20.0), abs=1e-3)
+
+
+def test_each_person_is_as_far_as_itself_and_the_gain_reads_the_background(geom):
+    # two people's pixels, 10 m and 40 m away, over the far sky (500 m)
+    far = np.argwhere(geom.surface == FAR)[:2]
+    f = np.full((1,) + geom.distance_m.shape, 100.0, np.float32)
+    mask = np.zeros_like(f)
+    dist = np.full_like(f, np.nan)
+    for (r, c), d in zip(far, (10.0, 40.0), strict=True):
+        f[0, r, c], mask[0, r, c], dist[0, r, c] = 200.0, 1.0, d
+    p = WeatherParams(visibility_m=800.0, lwir_ratio=1.0)
+    out = apply_weather(f, p, geom, 0.04, mask, dist)
+    for (r, c), d in zip(far, (10.0, 40.0), strict=True):
+        assert out[0, r, c] == pytest.approx(100.0 + 100.0 * math.exp(-p.extinction_per_m * d), abs=1e-3)
+    # with the gain restretching, read on the background: the people do not move the rest of the frame
+    rng = np.random.default_rng(0)
+    bg = rng.uniform(60, 140, f.shape).astype(np.float32)
+    with_people = bg.copy()
+    with_people[0, 100:140, 200:230] = 250.0
+    q = WeatherParams(visibility_m=600.0, lwir_ratio=1.0, restretch=1.0)
+    a = apply_weather(bg, q, geom, 0.04, reference=bg)
+    b = apply_weather(with_people, q, geom, 0.04, reference=bg)
+    rest = np.ones(f.shape, bool)
+    rest[0, 100:140, 200:230] = False
+    assert np.array_equal(a[rest], b[rest])
+    assert not np.array_equal(apply_weather(with_people, q, geom, 0.04)[rest], a[rest])
 
 
 def test_draws_honour_the_probabilities_and_ranges():

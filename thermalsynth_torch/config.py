@@ -519,6 +519,9 @@ class DistractorConfig:
                                            "of at floating_contrast over the water (needs shader.display: agc)")
     floating_ambient_mix: tuple = _f((0.0, 1.0), range=True, ge=0.0, le=1.0,
                                      doc="where such an object's temperature lies: air's (0) to water's (1)")
+    floating_ambient_gain: tuple = _f((0.5, 2.0), range=True, gt=0.0, le=10.0,
+                                      doc="such an object's multiplier of the display gain, log-uniform "
+                                          "(as people.contrast_range gives people and mannequins)")
     boat_length_m: tuple = _f((3.0, 6.0), range=True, gt=0.5, le=30.0, doc="boat length, metres")
     boat_speed_m_s: tuple = _f((1.0, 4.0), range=True, ge=0.0, le=20.0, doc="boat speed, m/s")
     boat_hot_contrast: tuple = _f((40.0, 150.0), range=True, ge=-255.0, le=255.0,

@@ -100,12 +100,12 @@ class AmbientDisplay:
     water_k: float
     emissivity: float = 0.95
 
-    def level_at(self, k: int, mix: float) -> float:
+    def level_at(self, k: int, mix: float, gain_scale: float = 1.0) -> float:
         """8-bit level (unclipped) in frame ``k`` of a surface ``mix`` in [0, 1] of the way from
-        the air's temperature to the water's."""
+        the air's temperature to the water's, the gain times ``gain_scale``."""
         t = self.air_k + float(mix) * (self.water_k - self.air_k)
         radiance = self.emissivity * STEFAN_BOLTZMANN * (t**4 - self.air_k**4)
-        return float(self.base_levels[k]) + self.level + self.gain * radiance
+        return float(self.base_levels[k]) + self.level + self.gain * gain_scale * radiance
 
 
 def _water_z(scene) -> float:
@@ -360,8 +360,9 @@ class Floating:
     temperature, a few kelvin either way), 8-bit levels. With ``ambient_mix``
     (``distractors.floating_ambient_ratio`` of them) it is instead at the
     temperature that fraction of the way from the air's to the water's, shown
-    by the camera's display (:class:`AmbientDisplay`): in winter, over water
-    warmer than the air, as dark as a cold mannequin afloat."""
+    by the camera's display (:class:`AmbientDisplay`) with the gain times
+    ``ambient_gain`` (the clip's contrast multiplier a person gets): in winter,
+    over water warmer than the air, as dark as a cold mannequin afloat."""
 
     CONTRAST = (-15.0, 25.0)
     SIZE_M = (0.2, 1.0)
@@ -380,6 +381,7 @@ class Floating:
     bob_period_s: float = 2.5
     bob_phase: float = 0.0
     ambient_mix: float | None = None
+    ambient_gain: float = 1.0
     kind: str = "floating"
 
     @classmethod
@@ -393,16 +395,18 @@ class Floating:
         width, freeboard = size * float(rng.uniform(0.15, 0.5)), float(rng.uniform(0.03, 0.1))
         bob = (float(rng.uniform(0.01, 0.06)), float(rng.uniform(1.5, 4.0)), float(rng.uniform(0, 2 * math.pi)))
         ratio = float(getattr(cfg, "floating_ambient_ratio", 0.0))
-        mix = None  # drawn only when the share is on: the stream of the objects is as before at 0
+        mix, gain = None, 1.0  # drawn only when the share is on: the stream of the objects is as before at 0
         if ratio > 0.0 and rng.uniform() < ratio:
             mix = _u(rng, cfg.floating_ambient_mix)
+            lo, hi = cfg.floating_ambient_gain
+            gain = float(lo) if hi <= lo else float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
         for _ in range(MAX_TRIES):
             k0 = int(rng.integers(n_frames))
             a, b = float(rng.uniform()), float(rng.uniform())
             p = ray_to_plane(scene, _crop_point(scene, a, b), _water_z(scene))
             if p is None or not _heading_toward_quay_ok(p[0], 0.5 * size, scene.wall_batter_m):
                 continue
-            f = cls(shape, tuple(map(float, p)), k0, heading, drift, size, contrast, width, freeboard, *bob, mix)
+            f = cls(shape, tuple(map(float, p)), k0, heading, drift, size, contrast, width, freeboard, *bob, mix, gain)
             if any(_visible_at(scene, occlusion, f.position((k - k0) * dt), size) for k in range(n_frames)):
                 return f
         return None
@@ -829,7 +833,7 @@ def draw_distractors(frames: np.ndarray, params: DistractorParams, scene, occlus
                     if m is None:
                         m = masks[kind] = np.zeros(f.shape, np.float32)
                 for sl, cov, contrast in layers:
-                    value = level + contrast if mix is None else ambient.level_at(k, mix)
+                    value = level + contrast if mix is None else ambient.level_at(k, mix, obj.ambient_gain)
                     out[k][sl] = out[k][sl] * (1.0 - cov) + np.float32(value) * cov
                     if m is not None:
                         np.maximum(m[k][sl], cov, out=m[k][sl])

@@ -634,6 +634,20 @@ def composite_person(cfg: Config, st: WorkerState, frames: np.ndarray, layers: P
     return comp.numpy()
 
 
+def _people_distance_m(st: WorkerState, crowd: list[Person], drawn: PersonLayers | None) -> np.ndarray | None:
+    """How far each pixel of ``drawn`` is, metres: (T,) the centre of mass of one
+    person, or (T, H, W) each person's own over that person's pixels (NaN off
+    them); None without anyone drawn."""
+    if drawn is None or not crowd:
+        return None
+    dist = np.stack([np.linalg.norm(com_world(p.motion) - st.scene.camera.center[None, :], axis=1) for p in crowd])
+    if len(crowd) == 1:
+        return dist[0]
+    who, _ = person_index(drawn.part)
+    frame = np.arange(len(drawn.part))[:, None, None]
+    return np.where(who >= 0, dist[np.maximum(who, 0), np.broadcast_to(frame, who.shape)], np.nan)
+
+
 def warp_clip(comp: np.ndarray, st: WorkerState, cfg: Config, sensor: SensorParams | None = None) -> np.ndarray:
     """Composite frames (T, H, W), 8-bit levels -> the sample (T, height, width) float32 in [0, 1].
 
@@ -1004,10 +1018,8 @@ def render_sample_steps(cfg: Config, st: WorkerState, rng: np.random.Generator, 
         # Drawn last, from a generator of its own: switching the weather on leaves every other draw, the
         # label and its contrast as they were (the label is decided before the mist fades it).
         weather = WeatherParams.sample(np.random.default_rng(int(rng.integers(2**63))), cfg.weather)
-        people_distance = None if geom is None else np.linalg.norm(
-            geom.com_world - st.scene.camera.center[None, :], axis=1)
         comp_np = apply_weather(comp_np, weather, st.weather_geometry(), cfg.motion.frame_interval_s,
-                                 None if drawn is None else drawn.mask, people_distance)
+                                None if drawn is None else drawn.mask, _people_distance_m(st, crowd, drawn), frames)
     clip = warp_clip(comp_np, st, cfg, sensor)
     timer.lap("warp")
     meta = SampleMeta(label=label, kind="empty" if person is None else person.kind, background_id=bg.clip_id,

@@ -19,8 +19,8 @@ drawn and before the sensor model.
 * **Rain** roughens the water: each drop's impact sends out a ring of
   capillary waves some centimetres across that tilts the surface and so
   changes how much of the (colder) sky the water mirrors. At this camera's
-  resolution impacts near it are rings of a few pixels, far ones average
-  out inside a pixel, but grazing water mirrors more
+  resolution a ring is at most 1.7 px in radius on the crop's nearest water
+  and far ones average out inside a pixel, but grazing water mirrors more
   (:func:`~thermalsynth_torch.backgrounds.procedural.water.fresnel_reflectance`),
   so each tilt shows more there. The impacts come and go over a ring's
   life (:data:`RING_LIFE_S`): a speckle that changes a little from one 25 FPS
@@ -31,7 +31,7 @@ Distances come from the scene's geometry (:func:`scene_distance_m`: the
 quay top, the sloped wall and the water surface seen through the camera;
 rays that meet none end at the far shore, :data:`FAR_SHORE_M`), the people's
 from their centre of mass. What is left out, and why: rain's own extinction
-at 8-14 um (a few per cent over the 15-60 m to the water), drops falling past
+at 8-14 um (a few per cent over the 36-250 m to the crop's water), drops falling past
 the lens, wet surfaces cooling towards the wet-bulb temperature (the quay's
 level is the background's business) and the near occluders' own distance (they
 are given :data:`NEAR_OCCLUDER_M`). Not calibrated against real misty or rainy
@@ -42,6 +42,7 @@ LTD frames: none is in ``../shared/data/ltd/``; the ranges of
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import cv2
@@ -101,7 +102,8 @@ class WeatherParams:
         """Draw from ``cfg`` (:class:`~thermalsynth_torch.config.WeatherConfig`):
         mist in ``mist_probability`` of the clips (visibility log-uniform), rain
         in ``rain_probability`` (rate log-uniform), independently. Every draw is
-        made whichever of them happens, so the ranges do not move the others."""
+        made whichever of them happens (a one-value range draws nothing), so
+        neither moves the other's draws."""
         mist = bool(rng.uniform() < cfg.mist_probability)
         vis = log_uniform(rng, cfg.mist_visibility_m)
         ratio = float(rng.uniform(*cfg.mist_lwir_ratio))
@@ -122,7 +124,8 @@ class WeatherParams:
         return 0.0 if self.visibility_m is None else KOSCHMIEDER / self.visibility_m * self.lwir_ratio
 
     def as_dict(self) -> dict[str, float]:
-        """For the sample's meta: NaN where there is no mist or no rain."""
+        """For the sample's meta: NaN for the mist's fields without mist (its
+        extinction 0) and for the rain's without rain."""
         nan = math.nan
         return {"mist_visibility_m": nan if self.visibility_m is None else self.visibility_m,
                 "mist_extinction_per_m": self.extinction_per_m,
@@ -210,26 +213,30 @@ def _span(frame: np.ndarray) -> float:
     return float(hi - lo)
 
 
-def apply_mist(frames: np.ndarray, transmittance: np.ndarray, restretch: float) -> np.ndarray:
+def apply_mist(frames: np.ndarray, transmittance: np.ndarray, restretch: float,
+               reference: np.ndarray | None = None) -> np.ndarray:
     """``frames`` (T, H, W) 8-bit levels seen through mist of per-pixel
     ``transmittance`` ((H, W) or (T, H, W), in (0, 1]): each frame becomes
     ``m + (f - m) tau`` about its median ``m`` (the air's level), then the
     automatic gain stretches it about ``m`` by ``(span before / span after) ** restretch``
-    (span: 1st to 99th percentile; both read on :data:`STATS_STRIDE`;
-    ``restretch`` in [0, 1]). float32, clipped to [0, 255]."""
+    (span: 1st to 99th percentile; both read on :data:`STATS_STRIDE` of
+    ``reference`` (T, H, W), default ``frames``, and its span after the mist
+    on ``reference`` through the same mist; ``restretch`` in [0, 1]).
+    float32, clipped to [0, 255]."""
     if not 0.0 <= restretch <= 1.0:
         raise ValueError(f"restretch must be in [0, 1], got {restretch!r}")
     f = np.asarray(frames, np.float32)
     tau = np.broadcast_to(np.asarray(transmittance, np.float32), f.shape)
     out = np.empty_like(f)
+    ref = f if reference is None else np.asarray(reference, np.float32)
     for i in range(len(f)):
-        m = np.float32(np.median(f[i][::STATS_STRIDE, ::STATS_STRIDE]))
+        m = np.float32(np.median(ref[i][::STATS_STRIDE, ::STATS_STRIDE]))
         g = np.subtract(f[i], m, out=out[i])
         g *= tau[i]
         if restretch > 0.0:
-            after = _span(g)
+            after = _span((ref[i] - m) * tau[i])
             if after > 1e-6:
-                g *= np.float32((_span(f[i]) / after) ** restretch)
+                g *= np.float32((_span(ref[i]) / after) ** restretch)
         g += m
     return np.clip(out, 0.0, 255.0, out=out)
 
@@ -283,25 +290,49 @@ def rain_speckle(rng: np.random.Generator, n_frames: int, dt_s: float, amplitude
     sl = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
     amp = amplitude[sl] * np.float32(levels * math.sqrt(rate_mm_h))
     near = np.clip((ring_px[sl] - 1.0) / 2.0, 0.0, 1.0)  # 0 at rings of 1 px or less, 1 at 3 px and more
+    s_fine, s_coarse, corr = _blur_statistics()
+    # the blend of two correlated unit fields: back to unit standard deviation
+    norm = 1.0 / np.sqrt((1.0 - near) ** 2 + near**2 + 2.0 * near * (1.0 - near) * corr)
+    amp = amp * norm.astype(np.float32)
     rho = math.exp(-dt_s / RING_LIFE_S)
     white = None
     for t in range(n_frames):
         new = rng.standard_normal(amp.shape, dtype=np.float32)
         white = new if white is None else white * np.float32(rho) + new * np.float32(math.sqrt(1.0 - rho * rho))
-        fine = cv2.GaussianBlur(white, (0, 0), 0.6) * np.float32(math.sqrt(4.0 * math.pi) * 0.6)
-        coarse = cv2.GaussianBlur(white, (0, 0), 2.0) * np.float32(math.sqrt(4.0 * math.pi) * 2.0)
+        fine = cv2.GaussianBlur(white, (0, 0), FINE_SIGMA_PX) * np.float32(1.0 / s_fine)
+        coarse = cv2.GaussianBlur(white, (0, 0), COARSE_SIGMA_PX) * np.float32(1.0 / s_coarse)
         out[t][sl] = amp * (fine + near * (coarse - fine))
     return out
 
 
+FINE_SIGMA_PX, COARSE_SIGMA_PX = 0.6, 2.0
+"""The speckle's blurs where rings are under a pixel and where they span three or more."""
+
+
+@functools.lru_cache(maxsize=1)
+def _blur_statistics() -> tuple[float, float, float]:
+    """The standard deviations of unit white noise after OpenCV's two blurs (its own
+    kernels: the continuous formula is 5 % off at 0.6 px) and the correlation of the two."""
+    imp = np.zeros((41, 41), np.float32)
+    imp[20, 20] = 1.0
+    a = cv2.GaussianBlur(imp, (0, 0), FINE_SIGMA_PX).astype(np.float64)
+    b = cv2.GaussianBlur(imp, (0, 0), COARSE_SIGMA_PX).astype(np.float64)
+    sa, sb = math.sqrt(float((a * a).sum())), math.sqrt(float((b * b).sum()))
+    return sa, sb, float((a * b).sum()) / (sa * sb)
+
+
 def apply_weather(frames: np.ndarray, params: WeatherParams, geom: SceneDistances, dt_s: float,
-                  people_mask: np.ndarray | None = None, people_distance_m: np.ndarray | None = None) -> np.ndarray:
+                  people_mask: np.ndarray | None = None, people_distance_m: np.ndarray | None = None,
+                  reference: np.ndarray | None = None) -> np.ndarray:
     """``frames`` (T, H, W) 8-bit levels under ``params``: the rain's speckle
     on the water where no person covers it, then the mist over everything.
-    ``people_mask`` (T, H, W) in [0, 1] and ``people_distance_m`` (T,)
-    metres: the people's pixels are that far (the scene behind them is
-    farther). float32 in [0, 255]; ``frames`` itself when ``params`` holds
-    neither."""
+    ``people_mask`` (T, H, W) in [0, 1] and ``people_distance_m``, metres,
+    (T,) (one person) or (T, H, W) (each person's pixels their own distance):
+    the people's pixels are that far, not as far as the scene behind them.
+    ``reference`` (T, H, W): the frames the camera's gain statistics are read
+    on (the background without the people and objects, so that a person
+    walking in does not move the whole frame; default ``frames``). float32 in
+    [0, 255]; ``frames`` itself when ``params`` holds neither."""
     if not params.active:
         return frames
     out = np.asarray(frames, np.float32)
@@ -316,12 +347,15 @@ def apply_weather(frames: np.ndarray, params: WeatherParams, geom: SceneDistance
         tau = mist_transmittance(geom.distance_m, params.extinction_per_m)
         if people_mask is not None and people_distance_m is not None and np.any(people_mask):
             pm = np.asarray(people_mask, np.float32)
+            pd = np.asarray(people_distance_m, np.float32)
             nz = np.flatnonzero(pm.any(axis=(0, 1)))
             rows = np.flatnonzero(pm.any(axis=(0, 2)))
             sl = (slice(rows[0], rows[-1] + 1), slice(nz[0], nz[-1] + 1))
             tau = np.repeat(tau[None], len(pm), axis=0)
-            for k, d_k in enumerate(np.asarray(people_distance_m, np.float32)):
-                near = mist_transmittance(np.minimum(geom.distance_m[sl], d_k), params.extinction_per_m)
+            for k in range(len(pm)):
+                d_k = pd[k][sl] if pd.ndim == 3 else pd[k]
+                near = mist_transmittance(np.minimum(geom.distance_m[sl], np.nan_to_num(d_k, nan=np.inf)),
+                                          params.extinction_per_m)
                 tau[k][sl] += (near - tau[k][sl]) * pm[k][sl]
-        out = apply_mist(out, tau, params.restretch)
+        out = apply_mist(out, tau, params.restretch, reference)
     return out
