@@ -312,22 +312,22 @@ def test_ambient_floating_objects_take_the_display_level_not_the_water_contrast(
     from thermalsynth_torch.distractors import AmbientDisplay
 
     air, water = 268.15, 277.15  # -5 C air over +4 C water: an object at the air's temperature is dark
-    amb = AmbientDisplay(np.array([120.0]), 0.0, 3.16, air, water, 0.95)
-    assert amb.level_at(0, 0.0) == pytest.approx(120.0)
+    amb = AmbientDisplay(120.0, 0.0, 3.16, air, water, 0.95)
+    assert amb.level_at(0.0) == pytest.approx(120.0)
     t = air + 0.5 * (water - air)
-    assert amb.level_at(0, 0.5) == pytest.approx(120.0 + 3.16 * 0.95 * 5.6704e-8 * (t**4 - air**4))
-    assert amb.level_at(0, 1.0) == pytest.approx(120.0 + 3.16 * 0.95 * 5.6704e-8 * (water**4 - air**4))
+    assert amb.level_at(0.5) == pytest.approx(120.0 + 3.16 * 0.95 * 5.6704e-8 * (t**4 - air**4))
+    assert amb.level_at(1.0) == pytest.approx(120.0 + 3.16 * 0.95 * 5.6704e-8 * (water**4 - air**4))
     # against the display's own (torch) formula, the person's shading uses it
     import torch
 
     from thermalsynth_torch.display import scene_relative_levels
-    low = AmbientDisplay(np.array([60.0]), 5.0, 3.16, air, water, 0.95)
+    low = AmbientDisplay(60.0, 5.0, 3.16, air, water, 0.95)
     for mix, g in ((0.3, 1.0), (0.5, 1.3)):  # unclipped levels (the display clips to [0, 255])
         ref = scene_relative_levels(torch.tensor([0.95], dtype=torch.float64),
                                     torch.tensor([air + mix * (water - air)], dtype=torch.float64), air, 3.16 * g,
                                     5.0, 60.0)
         assert 0.0 < float(ref[0]) < 255.0
-        assert low.level_at(0, mix, g) == pytest.approx(float(ref[0]), abs=1e-6)
+        assert low.level_at(mix, g) == pytest.approx(float(ref[0]), abs=1e-6)
     ball = Floating("ball", tuple(ray_to_plane(scene, (40.0, 250.0), -scene.drop_m)), 0, 0.0, 0.0, 0.8, 20.0,
                     bob_amp_m=0.0, ambient_mix=0.0)
     none = np.zeros(scene.frame_size, bool)

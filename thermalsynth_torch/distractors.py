@@ -87,25 +87,25 @@ STEFAN_BOLTZMANN = 5.6704e-8
 class AmbientDisplay:
     """How the camera's ``agc`` display shows a surface at a given temperature in
     one clip (:func:`~thermalsynth_torch.display.scene_relative_levels` in numpy):
-    ``base_levels`` (T,) the level of the scene's ambient per frame (the
-    background's median), ``level`` the shader's offset (8-bit levels),
+    ``base_level`` the level of the scene's ambient (the background's median,
+    as the person's shading takes it), ``level`` the shader's offset (8-bit levels),
     ``gain`` 8-bit levels per W m^-2 above the scene's (the shader's gain times
     the conditions' gain factor), ``air_k`` and ``water_k`` kelvin,
     ``emissivity`` of the object's surface in [0, 1]."""
 
-    base_levels: np.ndarray
+    base_level: float
     level: float
     gain: float
     air_k: float
     water_k: float
     emissivity: float = 0.95
 
-    def level_at(self, k: int, mix: float, gain_scale: float = 1.0) -> float:
-        """8-bit level (unclipped) in frame ``k`` of a surface ``mix`` in [0, 1] of the way from
-        the air's temperature to the water's, the gain times ``gain_scale``."""
+    def level_at(self, mix: float, gain_scale: float = 1.0) -> float:
+        """8-bit level (unclipped) of a surface ``mix`` in [0, 1] of the way from the air's
+        temperature to the water's, the gain times ``gain_scale``."""
         t = self.air_k + float(mix) * (self.water_k - self.air_k)
         radiance = self.emissivity * STEFAN_BOLTZMANN * (t**4 - self.air_k**4)
-        return float(self.base_levels[k]) + self.level + self.gain * gain_scale * radiance
+        return self.base_level + self.level + self.gain * gain_scale * radiance
 
 
 def _water_z(scene) -> float:
@@ -394,9 +394,8 @@ class Floating:
         drift = _u(rng, cfg.floating_drift_m_s)
         width, freeboard = size * float(rng.uniform(0.15, 0.5)), float(rng.uniform(0.03, 0.1))
         bob = (float(rng.uniform(0.01, 0.06)), float(rng.uniform(1.5, 4.0)), float(rng.uniform(0, 2 * math.pi)))
-        ratio = float(getattr(cfg, "floating_ambient_ratio", 0.0))
         mix, gain = None, 1.0  # drawn only when the share is on: the stream of the objects is as before at 0
-        if ratio > 0.0 and rng.uniform() < ratio:
+        if cfg.floating_ambient_ratio > 0.0 and rng.uniform() < cfg.floating_ambient_ratio:
             mix = _u(rng, cfg.floating_ambient_mix)
             lo, hi = cfg.floating_ambient_gain
             gain = float(lo) if hi <= lo else float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
@@ -659,6 +658,11 @@ class DistractorParams:
         return cls(tuple(items), int(n_frames), float(dt))
 
     @property
+    def has_ambient(self) -> bool:
+        """Some floating object is at the ambient temperature (it needs the clip's :class:`AmbientDisplay`)."""
+        return any(getattr(d, "ambient_mix", None) is not None for d in self.items)
+
+    @property
     def kinds(self) -> tuple[str, ...]:
         return tuple(d.kind for d in self.items)
 
@@ -815,7 +819,7 @@ def draw_distractors(frames: np.ndarray, params: DistractorParams, scene, occlus
     ValueError when there are such objects and no ``ambient``.
     """
     f = _check_frames(frames, params, scene)
-    if ambient is None and any(getattr(d, "ambient_mix", None) is not None for d in params.items):
+    if ambient is None and params.has_ambient:
         raise ValueError("floating objects at the ambient temperature (distractors.floating_ambient_ratio) need "
                          "the clip's display (ambient=AmbientDisplay(...)) to be drawn")
     out = f.astype(np.float32, copy=True)
@@ -833,7 +837,7 @@ def draw_distractors(frames: np.ndarray, params: DistractorParams, scene, occlus
                     if m is None:
                         m = masks[kind] = np.zeros(f.shape, np.float32)
                 for sl, cov, contrast in layers:
-                    value = level + contrast if mix is None else ambient.level_at(k, mix, obj.ambient_gain)
+                    value = level + contrast if mix is None else ambient.level_at(mix, obj.ambient_gain)
                     out[k][sl] = out[k][sl] * (1.0 - cov) + np.float32(value) * cov
                     if m is not None:
                         np.maximum(m[k][sl], cov, out=m[k][sl])

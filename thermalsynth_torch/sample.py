@@ -1004,11 +1004,11 @@ def render_sample_steps(cfg: Config, st: WorkerState, rng: np.random.Generator, 
                                               st.scene, t, cfg.motion.frame_interval_s, occlusion=occlusion)
         depth = None if geom is None else st.scene.camera.project(geom.com_world)[1]
         ambient = None
-        if cond is not None and cfg.shader.display == "agc":
-            # the display of the person's shading (shade_agc), without the person's own contrast multiplier
-            base = float(np.median(frames[0]))
-            ambient = AmbientDisplay(np.full(t, base), cfg.shader.level, cfg.shader.gain * agc_gain_factor(cond),
-                                     cond.air_k, cond.water_k)
+        if cond is not None and distractors.has_ambient:
+            # the display of the person's shading (shade_agc) over the background's median; made only for a clip
+            # that holds such objects (the median is a hot-path cost); each object brings its own gain multiplier
+            ambient = AmbientDisplay(float(np.median(frames[0])), cfg.shader.level,
+                                     cfg.shader.gain * agc_gain_factor(cond), cond.air_k, cond.water_k)
         drawn_d = draw_distractors(comp_np, distractors, st.scene, occlusion=occlusion,
                                    person_mask=None if drawn is None else drawn.mask, person_depth_m=depth,
                                    return_masks=scene_map, ambient=ambient)
