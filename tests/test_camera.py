@@ -7,6 +7,7 @@ from thermalsynth_torch.camera import (
     LTD_GROUND_POINTS,
     LTD_IMAGE_POINTS,
     PinholeCamera,
+    above_surface_box,
     calibrate,
     focal_from_hfov,
     projected_box,
@@ -84,6 +85,20 @@ def test_projected_box_by_hand():
     assert projected_box(back, pts - (0, 0, 1), FRAME) == Box(107, 158, 212, 268)
     # A margin never leaves the frame.
     assert projected_box(cam, corners((0.0, 0.1), (0.0, 0.1), (1.0, 2.0)), FRAME, margin=500) == Box.full(FRAME)
+
+
+def test_above_surface_box_keeps_the_faces_reaching_above_by_hand():
+    # Identity pose (world z is depth here), f = 500, principal point (192, 144). Face 0 lies
+    # wholly under the plane z = 4.5 and is left out; face 1 crosses it and counts whole,
+    # its vertex under the plane included: x 0.2..0.6 over z 4..5 gives u 212..267 (as above).
+    cam = PinholeCamera(384, 288, 500.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    v = np.array([[-0.9, -0.2, 4.0], [-0.8, -0.2, 4.1], [-0.9, -0.1, 4.2],  # under
+                  [0.6, 0.0, 4.0], [0.2, 0.0, 5.0], [0.4, 0.1, 5.0]])  # across
+    f = np.array([[0, 1, 2], [3, 4, 5]])
+    assert above_surface_box(cam, v, f, FRAME, 4.5) == Box(144, 155, 212, 268)
+    assert above_surface_box(cam, v, f, FRAME, 4.5) == projected_box(cam, v[3:], FRAME)
+    assert above_surface_box(cam, v, f, FRAME, 3.9) == projected_box(cam, v, FRAME)  # both reach above
+    assert above_surface_box(cam, v, f, FRAME, 5.0) is None  # nothing above (z > 5 is strict)
 
 
 def test_projected_box_across_the_near_plane_by_hand():

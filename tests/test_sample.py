@@ -17,11 +17,14 @@ from thermalsynth_torch.sample import (
     FALL_EVENTS,
     TIMED_STAGES,
     SampleMeta,
+    may_show_in_crop,
+    motion_params,
     person_geometry,
     person_layers,
     pose_person,
     render_sample,
     stick_figure_submerged,
+    water_mask,
 )
 from thermalsynth_torch.warp import water_warp_opencv
 
@@ -105,6 +108,38 @@ def test_stick_figure_submerged_only_when_the_rendered_body_is_hidden(worker):
         layers = person_layers(cfg, st, person, st.scene.occlusion_mask, np.random.default_rng(i))
         assert layers is None or layers.mask.sum() == 0, (i, motion.kind)
     assert skipped >= 5  # the window reaches 2 s into the water: many clips are under
+
+
+def test_a_fall_try_skipped_unrendered_shows_no_pixel_and_keeps_the_draws(worker):
+    # may_show_in_crop decides without rendering that a fall try shows nothing; it must never
+    # say so of a body the renderer shows in the warped sample, with or without extra occluders
+    # (a real background's own mask), and the skipped try must draw what a rendered one draws.
+    cfg = load_config(None, ["background.n_clips=4", "motion.after_entry_weight=0.5"])
+    _, st = worker
+    params = motion_params(cfg)
+    occluders = st.scene.occlusion_mask.copy()
+    occluders[:, ::3] = True  # every third column hidden: parts of the crop are shut
+    rng = np.random.default_rng(8)
+    said_no = shown = 0
+    for i in range(48):
+        phen = sample_phenotype(rng)
+        motion = sample_motion(FALL_KINDS[i % len(FALL_KINDS)], rng, params, 3, phen.height_m,
+                               phase=("after_entry", "after_entry", "splash")[i % 3])
+        if stick_figure_submerged(motion, cfg.scene.drop_m):
+            continue
+        person = pose_person(cfg, st, motion.kind, phen, motion)
+        for occlusion in (st.scene.occlusion_mask, occluders):
+            drawn, skipped = np.random.default_rng(i), np.random.default_rng(i)
+            layers = person_layers(cfg, st, person, occlusion, drawn)
+            may = may_show_in_crop(cfg, st, person, occlusion)
+            visible = layers is not None and water_mask(layers, st, cfg).any()
+            assert may or not visible, (i, motion.kind, motion.phase)
+            shown += visible
+            said_no += not may
+            quick = person_layers(cfg, st, person, occlusion, skipped, skip_unseen=True)
+            assert (quick is None) == (layers is None or not may)
+            assert drawn.bit_generator.state == skipped.bit_generator.state  # the clothing draw is made either way
+    assert said_no >= 8 and shown >= 8  # both answers occur
 
 
 def test_fall_events_are_the_fall_motions_events(worker):

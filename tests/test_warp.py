@@ -4,7 +4,14 @@ import pytest
 import torch
 
 from thermalsynth_torch import load_config
-from thermalsynth_torch.warp import polygon_mask, validate_polygon, water_homography, water_warp, water_warp_opencv
+from thermalsynth_torch.warp import (
+    polygon_mask,
+    validate_polygon,
+    warp_reach_mask,
+    water_homography,
+    water_warp,
+    water_warp_opencv,
+)
 
 POLY = load_config().warp.polygon
 
@@ -86,3 +93,29 @@ def test_polygon_mask_matches_area():
     area = 0.5 * abs(np.dot(x[:, 0], np.roll(x[:, 1], -1)) - np.dot(x[:, 1], np.roll(x[:, 0], -1)))
     assert abs(m.sum() - area) / area < 0.03
     assert m[200, 10] and not m[200, 200] and not m[50, 10]
+
+
+def test_pixels_outside_the_warp_reach_never_reach_the_sample():
+    # The skip rule of fall tries (sample.may_show_in_crop) rests on this: a frame that is
+    # bright everywhere outside the mask and dark inside warps to exact zeros, by either backend.
+    cfg = load_config(None)
+    wc = cfg.warp
+    frame_size = (288, 384)
+    hom = water_homography(wc.polygon, wc.height, wc.width)
+    reach = warp_reach_mask(hom, frame_size, wc.height, wc.width)
+    outside = (~reach).astype(np.float32)[None] * 255.0
+    assert not water_warp_opencv(outside, None, wc.height, wc.width, homography=hom).any()
+    assert not water_warp(torch.from_numpy(outside), None, wc.height, wc.width, homography=hom).any()
+    # ...and it is the polygon's pixels and a thin rim, not the frame
+    inside = polygon_mask(wc.polygon, frame_size)
+    assert reach[inside].all()
+    grown = cv2.dilate(inside.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)
+    assert not reach[~grown].any()
+    # every pixel it holds well inside the polygon does reach the sample
+    eroded = cv2.erode(inside.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    ys, xs = np.nonzero(eroded)
+    pick = np.random.default_rng(0).choice(len(ys), 20, replace=False)
+    for y, x in zip(ys[pick], xs[pick], strict=True):
+        one = np.zeros((1, *frame_size), np.float32)
+        one[0, y, x] = 255.0
+        assert water_warp_opencv(one, None, wc.height, wc.width, homography=hom).any(), (y, x)

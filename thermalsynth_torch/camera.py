@@ -133,6 +133,24 @@ def projected_box(camera: PinholeCamera, vertices_world: np.ndarray, frame_size:
     return Box(y0, y1, x0, x1)
 
 
+def above_surface_box(camera: PinholeCamera, vertices_world: np.ndarray, faces: np.ndarray,
+                      frame_size: tuple[int, int], surface_z: float, margin: int = 0,
+                      znear: float = 0.05) -> Box | None:
+    """:func:`projected_box` of the faces of a mesh that reach above the plane
+    Z = ``surface_z`` (world metres): every pixel those faces can cover, the
+    parts of them under the plane included. Faces wholly under the plane are
+    left out: an opaque surface there hides them from a camera above it.
+    ``vertices_world`` (N, 3) metres, ``faces`` (F, 3) vertex indices; None
+    when no face reaches above the plane or nothing projects into the frame.
+    """
+    v = np.asarray(vertices_world)
+    f = np.asarray(faces)
+    up = f[(v[:, 2] > surface_z)[f].any(axis=1)]
+    if len(up) == 0:
+        return None
+    return projected_box(camera, v[up.ravel()], frame_size, margin, znear)
+
+
 def _solve_pose(ground_xy: np.ndarray, image_xy: np.ndarray, K: np.ndarray):
     obj = np.column_stack([ground_xy, np.zeros(len(ground_xy))]).astype(np.float64)
     ok, rvec, tvec = cv2.solvePnP(obj, image_xy, K, None, flags=cv2.SOLVEPNP_IPPE)

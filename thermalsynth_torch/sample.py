@@ -13,13 +13,14 @@ import math
 import time
 from typing import Any
 
+import cv2
 import numpy as np
 import torch
 
 from .backgrounds.base import BackgroundClip
 from .blocks import SkinRequest, Steps, run_now
 from .body_pool import draw_slot
-from .camera import PinholeCamera, projected_box
+from .camera import PinholeCamera, above_surface_box, projected_box
 from .config import Config
 from .contrast import visible_contrast
 from .crowd import (
@@ -383,18 +384,47 @@ class PersonLayers:
     albedo_parts: np.ndarray | None = None  # (len(PARTS), 3) clothing albedo the person was rendered with
 
 
+SURFACE_SLACK_M = 0.05
+"""How far under the water surface (metres) a face may still win the depth
+test against it (the 24-bit depth buffer resolves ~3 mm at 50 m):
+:func:`may_show_in_crop` counts such faces as above it."""
+
+
+def may_show_in_crop(cfg: Config, st: WorkerState, person: Person, occlusion: np.ndarray) -> bool:
+    """False only when no pixel of ``person`` can reach the warped sample in
+    any frame: in every frame the box of its faces above the water surface
+    (:func:`~thermalsynth_torch.camera.above_surface_box`, 1 px slack) holds
+    no pixel the warp reads (:meth:`~thermalsynth_torch.worker.WorkerState.warp_reach`)
+    that ``occlusion`` (bool (H, W)) leaves open. A necessary condition for
+    a visible pixel, decided without rendering; True is no promise."""
+    h, w = st.scene.frame_size
+    open_px = cv2.integral((st.warp_reach(cfg) & ~occlusion).view(np.uint8))
+    surface_z = -cfg.scene.drop_m - SURFACE_SLACK_M
+    for v in person.vertices_world:
+        b = above_surface_box(st.scene.camera, v, person.faces, (h, w), surface_z, margin=1)
+        if b is not None and (open_px[b.y1, b.x1] - open_px[b.y0, b.x1] - open_px[b.y1, b.x0]
+                              + open_px[b.y0, b.x0]) > 0:
+            return True
+    return False
+
+
 def person_layers(cfg: Config, st: WorkerState, person: Person, occlusion: np.ndarray,
-                  rng: np.random.Generator) -> PersonLayers | None:
+                  rng: np.random.Generator, skip_unseen: bool = False) -> PersonLayers | None:
     """Clothing drawn from ``rng`` and the person rendered in every frame; ``None``
     (and no draw) when the projected box misses the water region, where nothing
     of the person could reach the warped sample. ``occlusion``: bool (H, W)
-    near-occluder mask (pixels the person is hidden behind)."""
+    near-occluder mask (pixels the person is hidden behind). With
+    ``skip_unseen`` also ``None``, after the clothing draw, when
+    :func:`may_show_in_crop` says no pixel can reach the sample (for a try
+    that is redrawn unless it shows: the draws stay those of a render)."""
     h, w = st.scene.frame_size
     box = union_box([projected_box(st.scene.camera, v, (h, w), ROI_MARGIN_PX) for v in person.vertices_world])
     if box is None or not _intersects(box, water_box(st.scene)):
         return None
     box = align_box(box, (h, w), JPEG_ALIGN)
     albedo_parts = sample_clothing(rng, len(PARTS), PARTS)
+    if skip_unseen and not may_show_in_crop(cfg, st, person, occlusion):
+        return None
     albedo, part, mask = _render_person(st, person, albedo_parts, box if cfg.scene.render_roi else Box(0, h, 0, w))
     mask *= ~occlusion
     part[mask == 0] = -1
@@ -819,7 +849,8 @@ def _pose_and_render(cfg: Config, st: WorkerState, kind: str, phen: Phenotype, m
     person = yield from pose_person_steps(cfg, st, kind, phen, motion, articulation, timer)
     geom = person_geometry(person)
     timer.lap("motion_and_body")
-    layers = person_layers(cfg, st, person, occlusion, rng)
+    # a fall try that shows nothing is redrawn: it need not be rendered to know that
+    layers = person_layers(cfg, st, person, occlusion, rng, skip_unseen=kind in FALL_KINDS)
     inside = None if layers is None else water_mask(layers, st, cfg)
     visible_px = 0 if inside is None else int(inside.sum(axis=(1, 2)).max())
     if layers is not None:

@@ -175,3 +175,32 @@ def polygon_mask(polygon, frame_size: tuple[int, int]) -> np.ndarray:
     mask = np.zeros(frame_size, dtype=np.uint8)
     cv2.fillPoly(mask, [np.round(p * 16).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=4)
     return mask.astype(bool)
+
+
+def warp_reach_mask(homography: np.ndarray, frame_size: tuple[int, int], height: int = 185,
+                    width: int = 115) -> np.ndarray:
+    """``(H, W)`` bool: the frame pixels the bilinear water warp can read.
+
+    Each output pixel of the ``height`` x ``width`` sample reads the four
+    frame pixels around the point ``homography`` maps it from (frame pixels
+    -> sample pixels, as for :func:`water_warp_opencv`); the mask holds those
+    pixels, grown by one pixel on every side so that the half-pixel centre
+    conventions of OpenCV and kornia both fall inside. A frame whose pixels
+    outside it are all zero warps to all zeros: what lies outside cannot
+    reach the sample.
+    """
+    h, w = frame_size
+    ys, xs = np.mgrid[0:height, 0:width]
+    out_px = np.stack([xs.ravel(), ys.ravel(), np.ones(xs.size)]).astype(np.float64)
+    src = np.linalg.inv(np.asarray(homography, np.float64)) @ out_px
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sx, sy = src[0] / src[2], src[1] / src[2]
+    ok = np.isfinite(sx) & np.isfinite(sy) & (np.abs(sx) < 4 * w) & (np.abs(sy) < 4 * h)
+    x0, y0 = np.floor(sx[ok]).astype(np.int64), np.floor(sy[ok]).astype(np.int64)
+    reach = np.zeros((h + 4, w + 4), np.uint8)  # 2 px of padding: the corners' neighbours may fall just outside
+    for dy in (-1, 0, 1, 2):
+        for dx in (-1, 0, 1, 2):
+            yy, xx = y0 + dy + 2, x0 + dx + 2
+            inside = (yy >= 0) & (yy < h + 4) & (xx >= 0) & (xx < w + 4)
+            reach[yy[inside], xx[inside]] = 1
+    return reach[2:-2, 2:-2].astype(bool)

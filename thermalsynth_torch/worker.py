@@ -22,7 +22,7 @@ from .postprocess import ForegroundPipeline, composite_mode
 from .render import RenderMesh
 from .scene import HarbourScene
 from .shader import ThermalShader
-from .warp import water_homography
+from .warp import warp_reach_mask, water_homography
 from .weather import SceneDistances, scene_distance_m
 
 
@@ -58,6 +58,15 @@ class WorkerState:
     pid: int
     body_pool: BodyPool | None = None
     scene_distances: SceneDistances | None = None
+    crop_reach: np.ndarray | None = None
+
+    def warp_reach(self, cfg: Config) -> np.ndarray:
+        """Bool (H, W): the frame pixels the water warp reads
+        (:func:`~thermalsynth_torch.warp.warp_reach_mask`), made on first use."""
+        if self.crop_reach is None:
+            self.crop_reach = warp_reach_mask(self.homography, self.scene.frame_size, cfg.warp.height,
+                                              cfg.warp.width)
+        return self.crop_reach
 
     def weather_geometry(self) -> SceneDistances:
         """The scene's distances per pixel (:func:`~thermalsynth_torch.weather.scene_distance_m`),
