@@ -17,6 +17,7 @@ import pytest
 import torch
 import trimesh
 
+from thermalsynth_torch import gl_context
 from thermalsynth_torch.camera import PinholeCamera, calibrate, projected_box
 from thermalsynth_torch.gl_context import context_created_in
 from thermalsynth_torch.render import RenderMesh, WorkerRenderer, get_worker_renderer, render_layers
@@ -296,6 +297,35 @@ def test_buffer_reused_with_other_face_roles_matches_a_fresh_context():
     finally:
         r.close()
         fresh.close()
+
+
+def test_a_redraw_equals_a_full_pyrender_pass(monkeypatch):
+    # Renders that repeat the last one's camera and buffer only redraw (GLContext._redraw); they
+    # must equal a full pyrender pass in a fresh context bit for bit: new vertices of the same
+    # topology, other ROIs, another camera in between and a larger mesh that needs a new buffer.
+    redraws = []
+    real = gl_context.GLContext._redraw
+    monkeypatch.setattr(gl_context.GLContext, "_redraw", lambda self, *a: redraws.append(1) or real(self, *a))
+    rng = np.random.default_rng(12)
+    r, fresh = WorkerRenderer(), WorkerRenderer()
+    try:
+        for trial in range(10):
+            cam, meshes, occ = quay_scene(rng)
+            if trial == 4:
+                cam = synthetic_camera()
+            if trial == 7:
+                meshes = [blob_mesh(rng, (3.0, 30.0, 0.87), subdivisions=5)]  # more faces than the buffer holds
+            box = projected_box(cam, meshes[0].vertices, FRAME, margin=int(rng.integers(0, 9))) or Box.full(FRAME)
+            got = r.render_layers(cam, meshes, occ, roi=box)
+            ref = fresh.render_layers(cam, meshes, occ, roi=box)
+            fresh.close()  # the next one is a full pass again
+            for k in LAYERS:
+                assert np.array_equal(getattr(got, k), getattr(ref, k)), (trial, k)
+    finally:
+        r.close()
+        fresh.close()
+    # the first render, the camera's change and back, and the new buffer are full passes
+    assert len(redraws) == 6
 
 
 class RenderItems(torch.utils.data.IterableDataset):

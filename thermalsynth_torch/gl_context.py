@@ -258,6 +258,9 @@ class GLContext:
         self.vertex_data: np.ndarray | None = None  # (capacity, 7) float32, interleaved like pyrender
         self.colours: np.ndarray | None = None  # the colour array last written into vertex_data
         self.flat = pyrender.RenderFlags.FLAT
+        # (the last full render's camera, rectangles and primitive, its program): a render that
+        # repeats them only redraws (:meth:`_redraw`)
+        self._drawn: tuple[tuple, Any] | None = None
         _LIVE_CONTEXTS.add(self)
 
     # -- geometry
@@ -333,15 +336,58 @@ class GLContext:
         others are for measuring why (``benchmarks/render_roi.py``).
         """
         K = camera.K
+        r = self.osr._renderer
+        def setup() -> tuple:
+            # a new buffer has no vertex array until its first render: that render is a full one
+            vaid = None if self.primitive is None else self.primitive._vaid
+            return (K.tobytes(), camera.R.tobytes(), np.asarray(camera.t).tobytes(), znear, zfar,
+                    tuple(framebuffer), tuple(viewport), tuple(principal_shift), id(self.primitive), vaid)
+
+        if self._drawn is not None and self._drawn[0] == setup():
+            return self._redraw(tuple(scissor), self._drawn[1])
         # +0.5: OpenCV pixel centres are integers, GL's are half-integers.
         cx, cy = K[0, 2] + 0.5 + principal_shift[0], K[1, 2] + 0.5 + principal_shift[1]
-        r = self.osr._renderer
         r.gl_viewport, r.gl_scissor = tuple(viewport), tuple(scissor)
         self.osr.viewport_width, self.osr.viewport_height = framebuffer
         c = self.camera
         c.fx, c.fy, c.cx, c.cy, c.znear, c.zfar = K[0, 0], K[1, 1], cx, cy, znear, zfar
         self.scene.set_pose(self.cam_node, _opengl_camera_pose(camera))
-        return self.osr.render(self.scene, flags=self.flat)
+        out = self.osr.render(self.scene, flags=self.flat)
+        pyrender, _ = _import_pyrender()
+        program = r._get_primitive_program(self.primitive, self.flat | pyrender.RenderFlags.OFFSCREEN,
+                                           pyrender.constants.ProgramFlags.USE_MATERIAL)
+        self._drawn = (setup(), program)
+        return out
+
+    def _redraw(self, scissor: tuple[int, int, int, int], program: Any) -> tuple[np.ndarray, np.ndarray]:
+        """The forward pass of the last full render again, for the mesh buffer's
+        current contents and ``scissor``: pyrender's own calls for this scene
+        (one unlit, opaque, double-sided primitive, no lights) without its scene
+        walk and uniform uploads, which it would repeat with the same values.
+        The program keeps its uniforms (V, P, M, the material) from that render,
+        so the pixels are those of a full render, bit for bit (tests check it)."""
+        _, gl = _import_pyrender()
+        r = self.osr._renderer
+        self.osr._platform.make_current()
+        r.gl_scissor = scissor
+        r._configure_forward_pass_viewport(self.flat)
+        gl.glClearColor(0.0, 0.0, 0.0, 0.0)
+        gl.glClear(gl.GL_COLOR_BUFFER_BIT | gl.GL_DEPTH_BUFFER_BIT)
+        gl.glEnable(gl.GL_MULTISAMPLE)
+        program._bind()
+        self.primitive._bind()
+        gl.glEnable(gl.GL_BLEND)
+        gl.glBlendFunc(gl.GL_ONE, gl.GL_ZERO)
+        gl.glPolygonMode(gl.GL_FRONT_AND_BACK, gl.GL_FILL)
+        gl.glDisable(gl.GL_CULL_FACE)
+        gl.glDisable(gl.GL_PROGRAM_POINT_SIZE)
+        gl.glDrawArraysInstanced(gl.GL_TRIANGLES, 0, len(self.primitive.positions), 1)
+        self.primitive._unbind()
+        program._unbind()
+        gl.glFlush()
+        out = r._read_main_framebuffer(self.scene, self.flat)
+        self.osr._platform.make_uncurrent()
+        return out
 
     def renderer_string(self) -> str:
         """The GL_RENDERER string of this context (e.g. "llvmpipe ..." or the GPU's name)."""
