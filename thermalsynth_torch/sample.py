@@ -393,14 +393,23 @@ test against it (the 24-bit depth buffer resolves ~3 mm at 50 m):
 def may_show_in_crop(cfg: Config, st: WorkerState, person: Person, occlusion: np.ndarray) -> bool:
     """False only when no pixel of ``person`` can reach the warped sample in
     any frame: in every frame the box of its faces above the water surface
-    (:func:`~thermalsynth_torch.camera.above_surface_box`, 1 px slack) holds
+    (:func:`~thermalsynth_torch.camera.above_surface_box`, 1 px slack; every
+    face where the body leaves the stretch the scene's meshes span) holds
     no pixel the warp reads (:meth:`~thermalsynth_torch.worker.WorkerState.warp_reach`)
     that ``occlusion`` (bool (H, W)) leaves open. A necessary condition for
     a visible pixel, decided without rendering; True is no promise."""
     h, w = st.scene.frame_size
     open_px = cv2.integral((st.warp_reach(cfg) & ~occlusion).view(np.uint8))
-    surface_z = -cfg.scene.drop_m - SURFACE_SLACK_M
+    # Under Z = -drop the water surface (X < -batter) and the solid quay block (from its foot on)
+    # hide everything, but only along the stretch their meshes span: elsewhere every face counts.
+    xs = [m.vertices[:, 0] for m in st.scene.meshes]
+    ys = [m.vertices[:, 1] for m in st.scene.meshes]
+    x_lo, x_hi = min(x.min() for x in xs), max(x.max() for x in xs)
+    y_lo, y_hi = max(y.min() for y in ys), min(y.max() for y in ys)
     for v in person.vertices_world:
+        covered = bool(x_lo <= v[:, 0].min() and v[:, 0].max() <= x_hi and y_lo <= v[:, 1].min()
+                       and v[:, 1].max() <= y_hi)
+        surface_z = -cfg.scene.drop_m - SURFACE_SLACK_M if covered else -np.inf
         b = above_surface_box(st.scene.camera, v, person.faces, (h, w), surface_z, margin=1)
         if b is not None and (open_px[b.y1, b.x1] - open_px[b.y0, b.x1] - open_px[b.y1, b.x0]
                               + open_px[b.y0, b.x0]) > 0:
