@@ -2,7 +2,7 @@ import math
 
 import pytest
 import torch
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from thermalsynth_torch import load_config
@@ -148,15 +148,19 @@ def test_float16_native_is_finite_where_t4_alone_overflows():
     level=st.floats(-255.0, 255.0),
     dtype=st.sampled_from(DTYPES),
 )
+# float16 rounds the emissivity to 0.7651 (2e-4 off): 0.07 levels, had the reference not rounded it too
+@example(t=93.5, eps=0.765271408038964, rgb=(0.0, 0.5, 0.390625), gain=46.375, level=0.0, dtype=torch.float16)
 def test_hypothesis_matches_hand_reference(t, eps, rgb, gain, level, dtype):
     alb = torch.tensor(rgb, dtype=torch.float64).view(3, 1, 1)
     ref = ref_pixel(rgb, eps, t, g=gain, lev=level)
     out = thermal_shade(alb.to(dtype), eps, torch.tensor(t, dtype=dtype), gain=gain, level=level)
     assert math.isfinite(out.item())
-    # The input itself is rounded to dtype, which moves the exact answer: compare
-    # with the float64 shader on the rounded inputs, and float64 with the hand value.
-    ref_rounded = thermal_shade(alb.to(dtype).double(), eps, torch.tensor(t, dtype=dtype).double(), gain=gain,
-                                level=level).item()
+    # The inputs themselves are rounded to dtype (the shader rounds a scalar emissivity
+    # too), which moves the exact answer: compare with the float64 shader on the rounded
+    # inputs, and float64 with the hand value.
+    eps_rounded = float(torch.tensor(eps, dtype=dtype))
+    ref_rounded = thermal_shade(alb.to(dtype).double(), eps_rounded, torch.tensor(t, dtype=dtype).double(),
+                                gain=gain, level=level).item()
     assert abs(out.item() - ref_rounded) <= DTYPE_TOLERANCE[dtype]
     if dtype == torch.float64:
         assert out.item() == pytest.approx(ref, rel=1e-9, abs=1e-9)
