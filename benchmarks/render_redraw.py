@@ -30,10 +30,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from thermalsynth_torch import load_config, sample  # noqa: E402
-from thermalsynth_torch.camera import projected_box  # noqa: E402
 from thermalsynth_torch.dataset import ThermalSynthDataset  # noqa: E402
 from thermalsynth_torch.render import RenderMesh, get_worker_renderer  # noqa: E402
-from thermalsynth_torch.roi import JPEG_ALIGN, align_box, union_of  # noqa: E402
 
 LAYERS = ("albedo", "part", "mask", "depth")
 
@@ -46,7 +44,7 @@ def people_of_clips(n_people: int):
     person_layers = sample.person_layers
 
     def grab(cfg_, st, person, *args, **kw):
-        if len(got) < n_people:
+        if len(got) < n_people and sample.person_render_box(st, person) is not None:
             got.append((st, person))
         return person_layers(cfg_, st, person, *args, **kw)
 
@@ -61,9 +59,7 @@ def people_of_clips(n_people: int):
 
 
 def frames_of(st, person):
-    h, w = st.scene.frame_size
-    box = union_of([projected_box(st.scene.camera, v, (h, w), sample.ROI_MARGIN_PX) for v in person.vertices_world])
-    box = align_box(box, (h, w), JPEG_ALIGN)
+    box = sample.person_render_box(st, person)
     albedo = np.full((len(person.faces), 3), 0.5, np.float32)
     parts = person.face_part.astype(np.int16)
     return [RenderMesh(v, person.faces, albedo, parts) for v in person.vertices_world], box

@@ -400,12 +400,8 @@ def may_show_in_crop(cfg: Config, st: WorkerState, person: Person, occlusion: np
     a visible pixel, decided without rendering; True is no promise."""
     h, w = st.scene.frame_size
     open_px = cv2.integral((st.warp_reach(cfg) & ~occlusion).view(np.uint8))
-    # Under Z = -drop the water surface (X < -batter) and the solid quay block (from its foot on)
-    # hide everything, but only along the stretch their meshes span: elsewhere every face counts.
-    xs = [m.vertices[:, 0] for m in st.scene.meshes]
-    ys = [m.vertices[:, 1] for m in st.scene.meshes]
-    x_lo, x_hi = min(x.min() for x in xs), max(x.max() for x in xs)
-    y_lo, y_hi = max(y.min() for y in ys), min(y.max() for y in ys)
+    # the surface and the quay hide what is under them only where their meshes reach: elsewhere every face counts
+    x_lo, x_hi, y_lo, y_hi = st.scene.hidden_under_extent_m
     for v in person.vertices_world:
         covered = bool(x_lo <= v[:, 0].min() and v[:, 0].max() <= x_hi and y_lo <= v[:, 1].min()
                        and v[:, 1].max() <= y_hi)
@@ -415,6 +411,17 @@ def may_show_in_crop(cfg: Config, st: WorkerState, person: Person, occlusion: np
                               + open_px[b.y0, b.x0]) > 0:
             return True
     return False
+
+
+def person_render_box(st: WorkerState, person: Person) -> Box | None:
+    """The box ``person`` is rendered in: its projected vertices over all frames
+    plus :data:`ROI_MARGIN_PX`, aligned to the JPEG grid; None when it misses
+    the water region's box, where nothing of the person could reach the sample."""
+    h, w = st.scene.frame_size
+    box = union_box([projected_box(st.scene.camera, v, (h, w), ROI_MARGIN_PX) for v in person.vertices_world])
+    if box is None or not _intersects(box, water_box(st.scene)):
+        return None
+    return align_box(box, (h, w), JPEG_ALIGN)
 
 
 def person_layers(cfg: Config, st: WorkerState, person: Person, occlusion: np.ndarray,
@@ -427,10 +434,9 @@ def person_layers(cfg: Config, st: WorkerState, person: Person, occlusion: np.nd
     :func:`may_show_in_crop` says no pixel can reach the sample (for a try
     that is redrawn unless it shows: the draws stay those of a render)."""
     h, w = st.scene.frame_size
-    box = union_box([projected_box(st.scene.camera, v, (h, w), ROI_MARGIN_PX) for v in person.vertices_world])
-    if box is None or not _intersects(box, water_box(st.scene)):
+    box = person_render_box(st, person)
+    if box is None:
         return None
-    box = align_box(box, (h, w), JPEG_ALIGN)
     albedo_parts = sample_clothing(rng, len(PARTS), PARTS)
     if skip_unseen and not may_show_in_crop(cfg, st, person, occlusion):
         return None

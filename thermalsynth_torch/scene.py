@@ -23,6 +23,7 @@ another harbour or camera is another YAML file.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import cv2
 import numpy as np
@@ -92,6 +93,17 @@ class HarbourScene:
     @property
     def frame_size(self) -> tuple[int, int]:
         return self.camera.height, self.camera.width
+
+    @functools.cached_property
+    def hidden_under_extent_m(self) -> tuple[float, float, float, float]:
+        """``(x_lo, x_hi, y_lo, y_hi)`` world metres: where the meshes together
+        hide everything under Z = -drop (the water surface for X < -batter, the
+        solid quay block from its foot on): X over their union, Y over the span
+        they share."""
+        x = [float(f(m.vertices[:, 0])) for m in self.meshes for f in (np.min, np.max)]
+        y_lo = max(float(m.vertices[:, 1].min()) for m in self.meshes)
+        y_hi = min(float(m.vertices[:, 1].max()) for m in self.meshes)
+        return min(x), max(x), y_lo, y_hi
 
     @classmethod
     def from_config(cls, cfg) -> HarbourScene:
