@@ -674,6 +674,60 @@ def test_builder_dataclasses_are_frozen():
     assert fall.events["t_leave_quay"] == fall.t_leave
 
 
+def test_lazy_events_find_once_shared_by_views_and_shift_like_floats():
+    import copy
+    import pickle
+
+    from thermalsynth_torch.motion.params import LazyEvents, shift_events
+
+    calls = []
+
+    def find():
+        calls.append(1)
+        return 2.5
+
+    ev = LazyEvents({"a": np.float64(1.25), "c": 7.0}, {"b": find}, ("a", "b", "c"))
+    view = ev.shifted(0.75)
+    assert ev["a"] == 1.25 and view["c"] == 6.25 and calls == []  # known times find nothing
+    assert view["b"] == 1.75 and calls == [1]
+    assert ev["b"] == 2.5 and dict(view) == {"a": 0.5, "b": 1.75, "c": 6.25} and calls == [1]  # found once
+    assert list(ev) == ["a", "b", "c"] and len(ev) == 3 and ev == {"a": 1.25, "b": 2.5, "c": 7.0}
+    assert type(view["a"]) is float and view["a"] == float(np.float64(1.25) - 0.75)
+    assert shift_events({"a": np.float64(1.25)}, 0.75) == {"a": 0.5}
+    lazy = LazyEvents({}, {"x": lambda: 3.0}, ("x",)).shifted(1.0)
+    for copied in (pickle.loads(pickle.dumps(lazy)), copy.deepcopy(lazy)):  # a closure does not pickle: the times do
+        assert type(copied) is dict and copied == {"x": 2.0}
+    with pytest.raises(KeyError):
+        ev["d"]
+    with pytest.raises(ValueError, match="already shifted"):
+        view.shifted(1.0)
+    with pytest.raises(ValueError, match="each event once"):
+        LazyEvents({"z": 0.0}, {"b": find}, ("a", "b"))
+
+
+@pytest.mark.parametrize("kind", FALL_KINDS)
+def test_fall_contact_and_crossing_are_searched_only_when_read(kind, monkeypatch):
+    from thermalsynth_torch.motion import flight
+
+    searches = []
+    bisect = flight.bisect_first
+    monkeypatch.setattr(flight, "bisect_first", lambda *a, **k: searches.append(1) or bisect(*a, **k))
+    for seed in range(4):
+        searches.clear()
+        # an after-entry window is placed from the COM's entry alone: no bisection while sampling
+        c = _clip(kind, seed, phase="after_entry")
+        assert searches == []
+        lazy = dict(c.events)
+        assert len(searches) >= 1  # the water contact is bisected when read (and a topple's edge crossing)
+        # the times found late are those found at once: same seed, read right after building
+        p = MotionParams(drop_m=1.5, frame_interval_s=0.04, after_entry_motion=True)
+        rng = np.random.default_rng(seed)
+        fall = M.BUILDERS[kind](rng, p, 1.75, 0.08)
+        t0 = c.source.events["t_com_entry"] - c.events["t_com_entry"]
+        assert fall.events["t_water_contact"] - t0 == pytest.approx(lazy["t_water_contact"], abs=1e-12)
+        assert math.isnan(lazy["t_cross_edge"]) == math.isnan(fall.events["t_cross_edge"])
+
+
 def test_doctests():
     import doctest
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Mapping
 from typing import Any
 
 import cv2
@@ -727,7 +728,8 @@ class SampleMeta:
     stage of :data:`TIMED_STAGES`; ``person_geometry`` of the posed person
     (None without one); ``body`` the phenotype, ``lod`` the mesh level of
     detail and ``events`` the motion's event times (seconds from the first
-    frame, :data:`FALL_EVENTS` of a fall) when there is a person; ``mannequin``
+    frame, :data:`FALL_EVENTS` of a fall; a fall's edge crossing and water
+    contact are searched when first read, a plain dict once pickled) when there is a person; ``mannequin``
     whether the fall is a cold mannequin, ``air_c`` / ``water_c`` the clip's
     thermal conditions, degrees C (``people.preset: insulated``; NaN
     otherwise); ``n_bystanders`` the other people drawn with the main one
@@ -753,7 +755,7 @@ class SampleMeta:
     person_geometry: PersonGeometry | None = None
     body: Phenotype | None = None
     lod: str | None = None
-    events: dict[str, float] = dataclasses.field(default_factory=dict)
+    events: Mapping[str, float] = dataclasses.field(default_factory=dict)
     seed: tuple[int, ...] | None = None
     index: int | None = None
     sensor: SensorParams | None = None
@@ -1087,7 +1089,7 @@ def render_sample_steps(cfg: Config, st: WorkerState, rng: np.random.Generator, 
     if person is not None:
         meta.body = person.phenotype
         meta.lod = person.lod
-        meta.events = dict(person.motion.events)
+        meta.events = person.motion.events  # a fall's crossing and contact found when read (LazyEvents)
         meta.phase = person.motion.phase or ""
         meta.box = _mask_box(mask)
     if keep_full:

@@ -96,6 +96,7 @@ from .params import (
     Motion,
     MotionClip,
     MotionParams,
+    shift_events,
     uniform,
     uniform_in,
     with_after_entry,
@@ -223,7 +224,7 @@ def _frames_of(motion: Motion, kind: str, t0: float, n_frames: int, dt: float, h
     """The clip of ``motion`` whose first frame is at motion time ``t0``."""
     times = t0 + dt * np.arange(n_frames)
     mats, poses = motion.states(times)
-    events = {k: float(v - t0) for k, v in motion.events.items()}
+    events = shift_events(motion.events, t0)
     return MotionClip(kind=kind, times_s=times - t0, body_to_world=mats, poses=[array_to_pose(q) for q in poses],
                       events=events, body_height_m=h, frame_interval_s=dt, drop_m=float(p.drop_m),
                       wall_batter_m=float(p.wall_batter_m), phase=phase,

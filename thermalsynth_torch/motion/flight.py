@@ -27,7 +27,7 @@ from typing import Protocol
 import numpy as np
 
 from .geometry import penetration
-from .params import Motion, MotionParams, State, uniform_in
+from .params import LazyEvents, Motion, MotionParams, State, uniform_in
 from .pose import (
     blend,
     matrix_to_rotvec,
@@ -259,7 +259,7 @@ class Fall(Motion):
     water: Water
     tread: TreadPose
     tread_blend_s: float
-    fall_events: dict[str, float]
+    fall_events: LazyEvents | dict[str, float]
     fall_info: dict[str, float | str]
 
     TREAD_BLEND_S = (0.3, 0.6)
@@ -336,36 +336,38 @@ class Fall(Motion):
             r, o, _ = fall.state(t)
             return float((r @ cb + o)[0]) < 0.0
 
-        # Both event times are bisected to ~1 ms (8 and 5 halvings of their brackets): frames are
-        # 33-40 ms apart, and each step costs a pose and forward kinematics.
-        # The COM crosses the edge before the release (topples) or in the straight-line flight.
-        if c0[0] < 0.0:
-            t_cross: float | None = bisect_first(com_beyond_edge, 0.0, t_leave, 8)
-        else:
+        def find_cross() -> float:
+            """The COM crosses the edge before the release (topples) or in the straight-line flight."""
+            if c0[0] < 0.0:
+                # bisected to ~1 ms (8 halvings): frames are 33-40 ms apart, and each step costs a pose
+                return bisect_first(com_beyond_edge, 0.0, t_leave, 8)
             vx = float(flight.v0[0])
             t_cross = t_leave + float(c0[0]) / -vx if vx < 0.0 else None
-            if t_cross is not None and t_cross > t_entry:
-                t_cross = None
-        # water contact: on the flight's probe keypoints, or before the release over a low wall
-        t_contact = None
-        if kp_flight is not None:
-            low = kp_flight[:, :, 2].min(axis=1)
-            ts = np.concatenate([[t_leave], t_probe, [t_entry]])
-            vals = np.concatenate([lowest(np.array([t_leave])), low, lowest(np.array([t_entry]))]) + drop
-            t_contact = first_negative(ts, vals)
-        if t_contact is None or t_contact <= t_leave:
-            ts = np.linspace(max(0.0, t_leave - 0.3), t_entry, 30)
-            vals = lowest(ts) + drop
-            t_contact = first_negative(ts, vals)
-        if t_contact is not None and t_contact > ts[0]:
-            # bisect the bracketing step, keeping the side where the body touches the water
-            i = int(np.searchsorted(ts, t_contact))
-            t_contact = bisect_first(lambda t: lowest(np.array([t]))[0] + drop < 0.0,
-                                     float(ts[max(i - 1, 0)]), float(ts[min(i, len(ts) - 1)]), 5)
-        events = {"t_onset": 0.0, "t_leave_quay": t_leave,
-                  "t_cross_edge": math.nan if t_cross is None else t_cross,
-                  "t_water_contact": t_entry if t_contact is None else min(t_contact, t_entry),
-                  "t_com_entry": t_entry}
+            return math.nan if t_cross is None or t_cross > t_entry else t_cross
+
+        def find_contact() -> float:
+            """The lowest keypoint reaches the water: on the flight's probe keypoints, or before the
+            release over a low wall; bisected to ~1 ms (5 halvings, a pose and forward kinematics each)."""
+            t_contact = None
+            if kp_flight is not None:
+                low = kp_flight[:, :, 2].min(axis=1)
+                ts = np.concatenate([[t_leave], t_probe, [t_entry]])
+                vals = np.concatenate([lowest(np.array([t_leave])), low, lowest(np.array([t_entry]))]) + drop
+                t_contact = first_negative(ts, vals)
+            if t_contact is None or t_contact <= t_leave:
+                ts = np.linspace(max(0.0, t_leave - 0.3), t_entry, 30)
+                vals = lowest(ts) + drop
+                t_contact = first_negative(ts, vals)
+            if t_contact is not None and t_contact > ts[0]:
+                # bisect the bracketing step, keeping the side where the body touches the water
+                i = int(np.searchsorted(ts, t_contact))
+                t_contact = bisect_first(lambda t: lowest(np.array([t]))[0] + drop < 0.0,
+                                         float(ts[max(i - 1, 0)]), float(ts[min(i, len(ts) - 1)]), 5)
+            return t_entry if t_contact is None else min(t_contact, t_entry)
+
+        events = LazyEvents({"t_onset": 0.0, "t_leave_quay": t_leave, "t_com_entry": t_entry},
+                            {"t_cross_edge": find_cross, "t_water_contact": find_contact},
+                            ("t_onset", "t_leave_quay", "t_cross_edge", "t_water_contact", "t_com_entry"))
         info = dict(info)
         info.update({"release_speed_m_s": float(np.linalg.norm(flight.v0)),
                      "release_spin_rad_s": float(np.linalg.norm(flight.w)),
@@ -393,7 +395,7 @@ class Fall(Motion):
         return r, self.water.com(t) - r @ cb, q
 
     @property
-    def events(self) -> dict[str, float]:
+    def events(self) -> LazyEvents | dict[str, float]:
         return self.fall_events
 
     @property

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -281,6 +281,74 @@ def uniform_in(rng: np.random.Generator, r: Sequence[float]) -> float:
 # --------------------------------------------------------------------------- the clip
 
 
+class LazyEvents(Mapping[str, float]):
+    """A motion's event times (seconds), some of them found only when first read.
+
+    A fall's edge crossing and water contact are bisected over poses and
+    forward kinematics (8 and 5 halvings), yet most fall tries are redrawn
+    unseen before anything reads them: an after-entry window is placed from
+    ``t_com_entry`` alone, and only the kept try's meta reads the edge
+    crossing. ``known`` holds the times at hand, ``finders`` a function per
+    other event (each called at most once, the result shared by every view),
+    ``order`` is the iteration order of all keys. A finder draws nothing, so
+    reading the times late or never leaves every sample as it was.
+    :meth:`shifted` gives the same times on a clock whose zero is ``t0``
+    seconds later (``float(t - t0)``). Pickled or copied, it is the plain
+    dict of its times.
+    """
+
+    __slots__ = ("_times", "_finders", "_order", "_t0")
+
+    def __init__(self, known: Mapping[str, float], finders: Mapping[str, Callable[[], float]],
+                 order: Sequence[str]) -> None:
+        self._times: dict[str, float] = dict(known)
+        self._finders: dict[str, Callable[[], float]] = dict(finders)  # shared with the views
+        self._order = tuple(order)
+        self._t0: float | None = None
+        named = list(self._times) + list(self._finders)
+        if sorted(named) != sorted(self._order) or len(set(self._order)) != len(self._order):
+            raise ValueError(f"order {self._order} must name each event once, known ({sorted(self._times)}) "
+                             f"and found ({sorted(self._finders)}) ones alike")
+
+    def shifted(self, t0: float) -> LazyEvents:
+        """The same events in seconds from ``t0`` (a view: what one finds, the other knows)."""
+        if self._t0 is not None:  # (t - a) - b is not t - (a + b) in floating point: shift the motion's own
+            raise ValueError("shifted: shift the motion's own events, not a view already shifted")
+        view = object.__new__(LazyEvents)
+        view._times, view._finders, view._order, view._t0 = self._times, self._finders, self._order, float(t0)
+        return view
+
+    def __getitem__(self, key: str) -> float:
+        if key not in self._times:
+            find = self._finders.pop(key)  # KeyError for a name that is no event
+            self._times[key] = find()
+        v = self._times[key]
+        return v if self._t0 is None else float(v - self._t0)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._order)
+
+    def __len__(self) -> int:
+        return len(self._order)
+
+    def __repr__(self) -> str:
+        return f"LazyEvents({dict(self)!r})"
+
+    def __reduce__(self):
+        # pickled (a meta sent from a DataLoader worker) or copied as the plain dict of its times:
+        # the finders are closures over the motion
+        return dict, (dict(self),)
+
+
+def shift_events(events: Mapping[str, float], t0: float) -> Mapping[str, float]:
+    """``events`` (seconds) counted from ``t0``: a view of a :class:`LazyEvents`, else a new dict."""
+    if isinstance(events, LazyEvents):
+        return events.shifted(t0)
+    return {k: float(v - t0) for k, v in events.items()}
+
+
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class MotionClip:
     """One sampled motion at ``T`` frames.
@@ -304,7 +372,7 @@ class MotionClip:
     times_s: np.ndarray
     body_to_world: np.ndarray
     poses: list[Pose]
-    events: dict[str, float]
+    events: Mapping[str, float]
     body_height_m: float
     frame_interval_s: float
     drop_m: float
