@@ -728,6 +728,26 @@ def test_fall_contact_and_crossing_are_searched_only_when_read(kind, monkeypatch
         assert math.isnan(lazy["t_cross_edge"]) == math.isnan(fall.events["t_cross_edge"])
 
 
+def test_pose_frames_read_as_the_dicts_and_give_the_motion_array_unchanged():
+    from thermalsynth_torch.motion.pose import PoseFrames, array_to_pose, pose_arrays, pose_to_array
+
+    c = _clip("trip_topple", 3, phase="mid_air")
+    assert isinstance(c.poses, PoseFrames) and len(c.poses) == 3
+    dicts = [array_to_pose(q) for q in c.poses.arrays]
+    assert c.poses == dicts and dicts == list(c.poses) and c.poses[1] == dicts[1] and c.poses[1:] == dicts[1:]
+    # the dicts' round trip is exact, so skinning and kinematics may take the array itself
+    assert np.array_equal(pose_arrays(dicts), c.poses.arrays)
+    assert np.array_equal(np.stack([pose_to_array(q) for q in c.poses]), pose_arrays(c.poses))
+    assert pose_arrays(c.poses) is c.poses.arrays and not c.poses.arrays.flags.writeable
+    assert c.poses != [dicts[0]] and PoseFrames(c.poses.arrays) == c.poses
+    with pytest.raises(ValueError, match="rotation vectors, got shape"):
+        PoseFrames(np.zeros((2, 3)))
+    bad = c.poses.arrays.copy()
+    bad[1, 4, 2] = np.nan
+    with pytest.raises(ValueError, match="finite"):
+        PoseFrames(bad)
+
+
 def test_doctests():
     import doctest
 

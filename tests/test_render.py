@@ -328,6 +328,33 @@ def test_a_redraw_equals_a_full_pyrender_pass(monkeypatch):
     assert len(redraws) == 6
 
 
+def test_layers_without_depth_are_the_same_ids_and_skip_its_readback(monkeypatch):
+    # The generator never reads the depth layer: depth=False leaves it None and does not read it back,
+    # in a full pass and in a redraw alike; albedo, part and mask are those of a render with depth.
+    from OpenGL import GL
+
+    reads = []
+    real = GL.glReadPixels
+    monkeypatch.setattr(GL, "glReadPixels", lambda *a: reads.append(a[4]) or real(*a))
+    rng = np.random.default_rng(5)
+    r, ref_r = WorkerRenderer(), WorkerRenderer()
+    try:
+        for trial in range(4):
+            cam, meshes, occ = quay_scene(rng)
+            box = projected_box(cam, meshes[0].vertices, FRAME, margin=4) or Box.full(FRAME)
+            reads.clear()
+            got = r.render_layers(cam, meshes, occ, roi=box, depth=False)
+            assert reads == [GL.GL_RGBA], trial  # the colour ids only
+            ref = ref_r.render_layers(cam, meshes, occ, roi=box)
+            assert got.depth is None and ref.depth is not None and ref.depth.max() > 0.0
+            for k in ("albedo", "part", "mask"):
+                assert np.array_equal(getattr(got, k), getattr(ref, k)), (trial, k)
+        assert r.render_layers(cam, [], [], roi=box, depth=False).depth is None  # nothing to draw
+    finally:
+        r.close()
+        ref_r.close()
+
+
 class RenderItems(torch.utils.data.IterableDataset):
     """Renders scene ``i`` for each ``i`` of this worker's share of ``seeds``,
     with ``renderer`` or else the worker's own (:func:`render_layers`)."""

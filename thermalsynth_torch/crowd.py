@@ -55,7 +55,7 @@ def render_people(st, frames_meshes: Sequence[Sequence[RenderMesh]], box: Box,
     for i, meshes in enumerate(frames_meshes):
         if not meshes:
             continue
-        lay = rend.render_layers(st.scene.camera, list(meshes), occluders, roi=box)
+        lay = rend.render_layers(st.scene.camera, list(meshes), occluders, roi=box, depth=False)  # ids only
         albedo[i][:, r, c] = lay.albedo
         part[i][r, c] = lay.part
         mask[i][r, c] = lay.mask

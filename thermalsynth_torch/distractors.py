@@ -686,29 +686,32 @@ def part_coverage(uv: np.ndarray, frame_size: tuple[int, int]) -> tuple[tuple[sl
     or has no area. Pixel ``[r, c]`` covers ``[c - 0.5, c + 0.5) x [r - 0.5, r + 0.5)``;
     S x S samples a pixel, S from 4 to 16 so that the hull's thinnest width gets
     >= 4 samples across."""
+    # Parts cover ~40 pixels and are drawn ~20 times a clip: the cost is numpy's per-call overhead, so
+    # scalars stay Python floats and each step is one call (the same floating-point operations as a
+    # plain np.roll / np.clip version: the coverage is the same to the bit).
     h, w = frame_size
     if not np.isfinite(uv).all():
         return None
     p = _convex_hull(uv)
     if len(p) < 3:
         return None
-    e = np.roll(p, -1, axis=0) - p
-    area2 = float(np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1]))
+    q = np.concatenate((p[1:], p[:1]))  # the next vertex of each
+    area2 = float(np.sum(p[:, 0] * q[:, 1] - q[:, 0] * p[:, 1]))
     if abs(area2) < 1e-9:
         return None
     if area2 < 0:  # make the inside the side where the cross products are >= 0
         p = p[::-1]
-        e = np.roll(p, -1, axis=0) - p
-    lo, hi = p.min(axis=0), p.max(axis=0)
-    x0, y0 = (int(v) for v in np.floor(lo + 0.5))
-    x1, y1 = (int(v) + 1 for v in np.floor(hi + 0.5))
-    x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+        q = np.concatenate((p[1:], p[:1]))
+    e = q - p
+    lo, hi = p.min(axis=0).tolist(), p.max(axis=0).tolist()
+    x0, y0 = max(math.floor(lo[0] + 0.5), 0), max(math.floor(lo[1] + 0.5), 0)
+    x1, y1 = min(math.floor(hi[0] + 0.5) + 1, w), min(math.floor(hi[1] + 0.5) + 1, h)
     if x1 <= x0 or y1 <= y0:
         return None
     # The hull's width: the smallest over its edges of the farthest vertex from the edge's line.
-    n = np.c_[-e[:, 1], e[:, 0]] / np.linalg.norm(e, axis=1, keepdims=True).clip(1e-12)
-    width = float(np.min(np.max(np.abs(np.einsum("ijk,ik->ij", p[None, :, :] - p[:, None, :], n)), axis=1)))
-    s = int(np.clip(math.ceil(4.0 / max(width, 1e-3)), 4, 16))
+    n = np.stack((-e[:, 1], e[:, 0]), axis=1) / np.maximum(np.linalg.norm(e, axis=1, keepdims=True), 1e-12)
+    width = float(np.abs(np.einsum("ijk,ik->ij", p[None, :, :] - p[:, None, :], n)).max(axis=1).min())
+    s = min(max(math.ceil(4.0 / max(width, 1e-3)), 4), 16)
     npx = (y1 - y0) * (x1 - x0)
     s = max(1, min(s, int(math.sqrt(_MAX_SAMPLES / npx))))
     off = (np.arange(s) + 0.5) / s - 0.5
@@ -720,7 +723,7 @@ def part_coverage(uv: np.ndarray, frame_size: tuple[int, int]) -> tuple[tuple[sl
     # sample instead of one per edge.
     lo = np.full(len(ys), -np.inf)
     hi = np.full(len(ys), np.inf)
-    for (ax, ay), (ex, ey) in zip(p, e, strict=True):
+    for (ax, ay), (ex, ey) in zip(p.tolist(), e.tolist(), strict=True):
         if ey == 0.0:
             hi[ex * (ys - ay) < 0.0] = -np.inf
             continue
@@ -731,10 +734,11 @@ def part_coverage(uv: np.ndarray, frame_size: tuple[int, int]) -> tuple[tuple[sl
             np.maximum(lo, bound, out=lo)
     # xs rises along the row, so the samples inside row i are xs[first[i]:stop[i]]; count
     # them per pixel column (s samples each) without the (rows x samples) boolean array.
-    first = np.searchsorted(xs, lo, side="left")
-    stop = np.maximum(np.searchsorted(xs, hi, side="right"), first)
-    col = np.arange(x1 - x0) * s
-    per_row = np.clip(np.minimum(stop[:, None], col + s) - np.maximum(first[:, None], col), 0, s)
+    first = xs.searchsorted(lo, side="left")
+    stop = np.maximum(xs.searchsorted(hi, side="right"), first)
+    col = np.arange(0, (x1 - x0) * s, s)
+    # at most s: min(stop, col + s) - max(first, col) spans one pixel's samples
+    per_row = np.maximum(np.minimum(stop[:, None], col + s) - np.maximum(first[:, None], col), 0)
     counts = per_row.reshape(y1 - y0, s, x1 - x0).sum(axis=1)
     cov = (counts / float(s * s)).astype(np.float32)
     if not cov.any():

@@ -107,6 +107,7 @@ def _exact_renderer_class():
             super().__init__(width, height)
             self.gl_viewport = (0, 0, width, height)  # x, y, w, h in GL window pixels (y up)
             self.gl_scissor = (0, 0, width, height)
+            self.read_depth = True  # False: the readback's depth is None (one glReadPixels fewer)
 
         def _get_camera_matrices(self, scene):
             # The projection follows the GL viewport, not the framebuffer size.
@@ -162,10 +163,13 @@ def _exact_renderer_class():
             gl.glBindFramebuffer(gl.GL_READ_FRAMEBUFFER, self._main_fb)
             gl.glPixelStorei(gl.GL_PACK_ALIGNMENT, 1)
             rgba = np.frombuffer(gl.glReadPixels(x, y, w, h, gl.GL_RGBA, gl.GL_UNSIGNED_BYTE), np.uint8)
-            depth = np.frombuffer(gl.glReadPixels(x, y, w, h, gl.GL_DEPTH_COMPONENT, gl.GL_FLOAT), np.float32)
+            depth = None
+            if self.read_depth:
+                depth = np.frombuffer(gl.glReadPixels(x, y, w, h, gl.GL_DEPTH_COMPONENT, gl.GL_FLOAT),
+                                      np.float32).reshape(h, w)[::-1]
             gl.glDisable(gl.GL_SCISSOR_TEST)
             # GL rows run bottom-up; the layers run top-down.
-            return rgba.reshape(h, w, 4)[::-1], depth.reshape(h, w)[::-1]
+            return rgba.reshape(h, w, 4)[::-1], depth
 
     return ExactRenderer
 
@@ -311,32 +315,37 @@ class GLContext:
 
     # -- one render
 
-    def draw(self, camera: PinholeCamera, window: Box, znear: float, zfar: float) -> tuple[np.ndarray, np.ndarray]:
+    def draw(self, camera: PinholeCamera, window: Box, znear: float, zfar: float,
+             depth: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Rasterise the current mesh over ``window`` (frame pixels) of the frame.
 
         The viewport and projection are the full frame's and a scissor
         rectangle limits the work to the window, so the result equals the same
         window of a full-frame draw bit for bit. ``znear``/``zfar`` are the
         clip planes, metres. Returns RGBA8 (h, w, 4) and GL window depth in
-        [0, 1] (h, w), 1.0 where nothing was drawn.
+        [0, 1] (h, w), 1.0 where nothing was drawn (None with ``depth`` False:
+        not read back).
         """
         H, W = camera.height, camera.width
         return self.rasterise(camera, znear, zfar, framebuffer=(W, H), viewport=(0, 0, W, H),
-                              scissor=(window.x0, H - window.y1, window.width, window.height))
+                              scissor=(window.x0, H - window.y1, window.width, window.height), depth=depth)
 
     def rasterise(self, camera: PinholeCamera, znear: float, zfar: float, framebuffer: tuple[int, int],
                   viewport: tuple[int, int, int, int], scissor: tuple[int, int, int, int],
-                  principal_shift: tuple[float, float] = (0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+                  principal_shift: tuple[float, float] = (0.0, 0.0),
+                  depth: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
         """Rasterise the current mesh with explicit GL rectangles.
 
         ``framebuffer`` (w, h) pixels; ``viewport`` and ``scissor`` GL window
         rectangles ``(x, y, w, h)`` (y up); ``principal_shift`` pixels added to
         the principal point. Returns the scissor window as in :meth:`draw`.
         Only :meth:`draw`'s rectangles keep an ROI equal to the full frame;
-        others are for measuring why (``benchmarks/render_roi.py``).
+        others are for measuring why (``benchmarks/render_roi.py``). ``depth``
+        False: the depth is not read back (None).
         """
         K = camera.K
         r = self.osr._renderer
+        r.read_depth = depth
         def setup() -> tuple:
             # a new buffer has no vertex array until its first render: that render is a full one
             vaid = None if self.primitive is None else self.primitive._vaid

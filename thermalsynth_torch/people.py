@@ -112,6 +112,7 @@ from .motion.pose import (  # noqa: F401
     elbow_bend,
     hip_flex,
     knee_bend,
+    pose_arrays,
     pose_to_array,
     rotation_between,
     rotvec_to_matrix,
@@ -678,7 +679,7 @@ class BodyModel:
                 raise TypeError(f"phenotype must be a Phenotype, got {type(phenotype).__name__}")
             if isinstance(poses, Mapping) or not isinstance(poses, Sequence) or len(poses) == 0:
                 raise ValueError("poses must be a non-empty list of Pose dicts")
-            checked.append((phenotype, np.stack([pose_array(p) for p in poses]), self._lod(lod)))
+            checked.append((phenotype, pose_arrays(poses), self._lod(lod)))
         groups: dict[str, list[int]] = {}
         for k, (_, _, model) in enumerate(checked):
             groups.setdefault(model.lod, []).append(k)

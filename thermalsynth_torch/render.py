@@ -159,13 +159,14 @@ class RenderLayers:
     0 elsewhere; ``part`` (h, w) int16 face label of the visible person
     surface, -1 where none; ``mask`` (h, w) float32 in {0, 1}, visible person;
     ``depth`` (h, w) float32 camera z in metres of the nearest surface (person
-    or occluder), 0 where nothing was drawn; ``box`` the frame window rendered.
+    or occluder), 0 where nothing was drawn (None when not asked for: the
+    generator never reads it); ``box`` the frame window rendered.
     """
 
     albedo: np.ndarray
     part: np.ndarray
     mask: np.ndarray
-    depth: np.ndarray
+    depth: np.ndarray | None
     box: Box
 
 
@@ -265,12 +266,14 @@ class WorkerRenderer:
 
     def render_layers(self, camera: PinholeCamera, meshes: Sequence[RenderMesh],
                       occluders: Sequence[RenderMesh] = (), roi: Box | None = None, znear: float = 0.05,
-                      zfar: float = 5000.0) -> RenderLayers:
+                      zfar: float = 5000.0, depth: bool = True) -> RenderLayers:
         """Render the person ``meshes`` behind/in front of ``occluders``.
 
         ``roi`` (frame pixels) restricts rasterisation and the layers to that
         window; the result equals the same window of a full-frame render.
-        ``znear``/``zfar`` are the clip planes in metres.
+        ``znear``/``zfar`` are the clip planes in metres. ``depth`` False
+        leaves the layers' depth None and skips its readback (the ids, and so
+        albedo, part and mask, are the same).
         """
         meshes, occluders = list(meshes), list(occluders)
         for m in meshes + occluders:
@@ -287,11 +290,11 @@ class WorkerRenderer:
             raise ValueError(f"{n_person} person faces exceed the 24-bit id space ({MAX_PERSON_FACES})")
         n_occluder = sum(m.num_faces for m in occluders)
         if n_person + n_occluder == 0:
-            return _empty_layers(box)
+            return _empty_layers(box, depth)
 
         ctx = self._context(camera.width, camera.height)
         ctx.upload(_unmerged_positions(meshes + occluders), _id_colours(n_person, n_occluder))
-        rgba, window_depth = ctx.draw(camera, box, znear, zfar)
+        rgba, window_depth = ctx.draw(camera, box, znear, zfar, depth)
         return _layers_from_ids(_decode_ids(rgba), window_depth, meshes, n_person, box, znear, zfar)
 
 
@@ -307,13 +310,13 @@ def _unmerged_positions(meshes: Sequence[RenderMesh]) -> np.ndarray:
     return np.concatenate([np.take(m.vertices, m.faces.ravel(), axis=0) for m in meshes], axis=0)
 
 
-def _empty_layers(box: Box) -> RenderLayers:
+def _empty_layers(box: Box, depth: bool = True) -> RenderLayers:
     h, w = box.height, box.width
     return RenderLayers(np.zeros((3, h, w), np.float32), np.full((h, w), -1, np.int16),
-                        np.zeros((h, w), np.float32), np.zeros((h, w), np.float32), box)
+                        np.zeros((h, w), np.float32), np.zeros((h, w), np.float32) if depth else None, box)
 
 
-def _layers_from_ids(ids: np.ndarray, window_depth: np.ndarray, meshes: Sequence[RenderMesh], n_person: int,
+def _layers_from_ids(ids: np.ndarray, window_depth: np.ndarray | None, meshes: Sequence[RenderMesh], n_person: int,
                      box: Box, znear: float, zfar: float) -> RenderLayers:
     unexpected = (ids > n_person) & (ids != OCCLUDER_ID)
     if unexpected.any():
@@ -322,14 +325,15 @@ def _layers_from_ids(ids: np.ndarray, window_depth: np.ndarray, meshes: Sequence
                            f"(e.g. {int(ids[unexpected][0]):#08x}); colour ids are not exact on this GL")
     person = (ids >= 1) & (ids <= n_person)
     face = ids[person] - 1
-    layers = _empty_layers(box)
+    layers = _empty_layers(box, depth=False)
     if meshes:
         albedo = np.concatenate([m.face_albedo for m in meshes])
         labels = np.concatenate([m.face_label for m in meshes])
         layers.albedo[:, person] = albedo[face].T
         layers.part[person] = labels[face]
     layers.mask[person] = 1.0
-    layers.depth = _linear_depth(window_depth, znear, zfar)
+    if window_depth is not None:
+        layers.depth = _linear_depth(window_depth, znear, zfar)
     return layers
 
 
@@ -354,9 +358,10 @@ def has_worker_context() -> bool:
 
 
 def render_layers(camera: PinholeCamera, meshes: Sequence[RenderMesh], occluders: Sequence[RenderMesh] = (),
-                  roi: Box | None = None, znear: float = 0.05, zfar: float = 5000.0) -> RenderLayers:
+                  roi: Box | None = None, znear: float = 0.05, zfar: float = 5000.0,
+                  depth: bool = True) -> RenderLayers:
     """:meth:`WorkerRenderer.render_layers` on this process's renderer."""
-    return get_worker_renderer().render_layers(camera, meshes, occluders, roi, znear, zfar)
+    return get_worker_renderer().render_layers(camera, meshes, occluders, roi, znear, zfar, depth)
 
 
 __all__ = ["OCCLUDER_ID", "RenderLayers", "RenderMesh", "WorkerRenderer", "get_worker_renderer",

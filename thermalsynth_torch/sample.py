@@ -42,7 +42,6 @@ from .motion import (
     FALL_KINDS,
     MotionClip,
     MotionParams,
-    array_to_pose,
     com_world,
     draw_kind,
     has_left_quay,
@@ -52,7 +51,7 @@ from .motion import (
     rewindow,
     sample_motion,
 )
-from .motion.pose import blend
+from .motion.pose import PoseFrames, blend, pose_arrays
 from .people import PARTS, Phenotype, choose_lod, sample_phenotype
 from .render import RenderMesh, get_worker_renderer
 from .ripples import RippleParams, add_ripples, ripple_patch
@@ -210,12 +209,12 @@ def fall_unseen(motion: MotionClip, drop_m: float) -> bool:
     return not has_left_quay(motion) or stick_figure_submerged(motion, drop_m)
 
 
-def mannequin_poses(motion: MotionClip, articulation: float) -> list[dict]:
+def mannequin_poses(motion: MotionClip, articulation: float) -> PoseFrames:
     """A mannequin's poses: each joint a fraction ``articulation`` in [0, 1] of
     the way from the rest pose (0: rigid, the same rest pose in every frame)
     to the motion's (1: a person's motion); the body's path is the motion's."""
     rest = pose_to_array(rest_pose())
-    return [array_to_pose(blend(rest, pose_to_array(q), articulation)) for q in motion.poses]
+    return PoseFrames(np.stack([blend(rest, q, articulation) for q in pose_arrays(motion.poses)]))
 
 
 def pose_person(cfg: Config, st: WorkerState, kind: str, phen: Phenotype, motion: MotionClip,
@@ -246,7 +245,7 @@ def pose_person_steps(cfg: Config, st: WorkerState, kind: str, phen: Phenotype, 
         lod = choose_lod(px)
     else:
         lod = cfg.people.lod
-    poses = list(motion.poses) if articulation is None else mannequin_poses(motion, articulation)
+    poses = motion.poses if articulation is None else mannequin_poses(motion, articulation)
     meshes = yield from skinned(SkinRequest(phen, poses, lod), timer)
     verts = [_transform(m, bm.vertices) for m, bm in zip(motion.body_to_world, meshes, strict=True)]
     return Person(kind, phen, motion, lod, verts, meshes[0].faces, meshes[0].face_part)
@@ -266,7 +265,7 @@ def _render_person(st: WorkerState, person: Person, albedo_parts: np.ndarray,
     r, c = box.slices()
     for i, v in enumerate(person.vertices_world):
         mesh = RenderMesh(v, person.faces, face_albedo, labels, name=f"person frame {i}")
-        lay = rend.render_layers(st.scene.camera, [mesh], st.occluders, roi=box)
+        lay = rend.render_layers(st.scene.camera, [mesh], st.occluders, roi=box, depth=False)  # ids only
         albedo[i][:, r, c] = lay.albedo
         part[i][r, c] = lay.part
         mask[i][r, c] = lay.mask

@@ -106,6 +106,7 @@ from .pose import (
     ELBOW_REST_DEG,
     JOINTS,
     Pose,
+    PoseFrames,
     ankle_flex,
     array_to_pose,
     compose,
@@ -114,6 +115,7 @@ from .pose import (
     hip_flex,
     knee_bend,
     matrix_to_rotvec,
+    pose_arrays,
     pose_to_array,
     rest_pose,
     rotvec_to_matrix,
@@ -225,7 +227,7 @@ def _frames_of(motion: Motion, kind: str, t0: float, n_frames: int, dt: float, h
     times = t0 + dt * np.arange(n_frames)
     mats, poses = motion.states(times)
     events = shift_events(motion.events, t0)
-    return MotionClip(kind=kind, times_s=times - t0, body_to_world=mats, poses=[array_to_pose(q) for q in poses],
+    return MotionClip(kind=kind, times_s=times - t0, body_to_world=mats, poses=PoseFrames(poses),
                       events=events, body_height_m=h, frame_interval_s=dt, drop_m=float(p.drop_m),
                       wall_batter_m=float(p.wall_batter_m), phase=phase,
                       person_present=motion.person_present, info=dict(motion.info), source=motion)
@@ -270,10 +272,10 @@ __all__ = [
     "AFTER_ENTRY_S", "ARM_HANG_DEG", "BUILDERS", "COM_HEIGHT_FRACTION", "ELBOW_REST_DEG", "FALL_KINDS", "FALL_PHASES",
     "FOOT_KEYPOINTS", "HARBOR_MANNEQUIN_FALL_FRAMES", "IN_WATER_KINDS", "JOINTS", "KEYPOINTS", "LABEL_NAMES",
     "MOTION_KINDS", "MOTION_LABELS",
-    "Motion", "MotionClip", "MotionParams", "NO_FALL_KINDS", "Pose", "SEGMENT_FRACTIONS",
+    "Motion", "MotionClip", "MotionParams", "NO_FALL_KINDS", "Pose", "PoseFrames", "SEGMENT_FRACTIONS",
     "SIT_EDGE_HANGING_KEYPOINTS", "ankle_flex", "array_to_pose", "com_world", "compose", "draw_kind", "elbow_bend",
     "has_left_quay", "hip_abduct", "hip_flex", "keypoints_world", "knee_bend", "matrix_to_rotvec", "min_body_z",
-    "off_quay", "pose_to_array", "quay_penetration", "rest_pose", "rewindow", "rotvec_to_matrix", "sample_motion",
-    "shoulder_abduct", "shoulder_flex", "spine_bend", "spine_side_bend", "spine_twist", "stick_figure",
+    "off_quay", "pose_arrays", "pose_to_array", "quay_penetration", "rest_pose", "rewindow", "rotvec_to_matrix",
+    "sample_motion", "shoulder_abduct", "shoulder_flex", "spine_bend", "spine_side_bend", "spine_twist", "stick_figure",
     "with_after_entry", "yaw_facing",
 ]

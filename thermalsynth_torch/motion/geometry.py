@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .params import MotionClip
-from .pose import pose_to_array
+from .pose import pose_arrays
 from .skeleton import check_height, com_body, forward_kinematics
 
 
@@ -31,7 +31,7 @@ def com_world(clip: MotionClip, body_height_m: float | None = None) -> np.ndarra
 def keypoints_world(clip: MotionClip, body_height_m: float | None = None) -> np.ndarray:
     """World stick-figure keypoints ``(T, K, 3)`` (order ``KEYPOINTS``), metres."""
     h = clip.body_height_m if body_height_m is None else check_height(body_height_m)
-    kp = forward_kinematics(np.stack([pose_to_array(q) for q in clip.poses]), h)
+    kp = forward_kinematics(pose_arrays(clip.poses), h)
     m = np.asarray(clip.body_to_world, dtype=np.float64)
     return np.einsum("tij,tkj->tki", m[:, :3, :3], kp) + m[:, None, :3, 3]
 

@@ -355,7 +355,8 @@ class MotionClip:
 
     ``times_s`` (T,) seconds from the first frame; ``body_to_world`` (T, 4, 4)
     float64 rigid transforms (body frame -> world, metres); ``poses`` T
-    :data:`Pose` dicts; ``events`` seconds on the same clock (may lie outside
+    :data:`Pose` dicts (a :class:`~.pose.PoseFrames` from :func:`sample_motion`:
+    the motion's array, read as dicts); ``events`` seconds on the same clock (may lie outside
     the clip): falls have ``t_onset`` (the fall starts: trip, slip, stumble,
     crouch), ``t_leave_quay`` (the feet lose the quay), ``t_cross_edge`` (the
     COM crosses X = 0), ``t_water_contact`` (the lowest keypoint reaches the
@@ -371,7 +372,7 @@ class MotionClip:
     kind: str
     times_s: np.ndarray
     body_to_world: np.ndarray
-    poses: list[Pose]
+    poses: Sequence[Pose]
     events: Mapping[str, float]
     body_height_m: float
     frame_interval_s: float

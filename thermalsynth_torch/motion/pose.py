@@ -304,6 +304,61 @@ def array_to_pose(arr: np.ndarray) -> Pose:
     return {j: (float(arr[i, 0]), float(arr[i, 1]), float(arr[i, 2])) for i, j in enumerate(JOINTS)}
 
 
+class PoseFrames(Sequence[Pose]):
+    """A clip's poses kept as the ``(T, len(JOINTS), 3)`` float64 array of rotation
+    vectors (radians) the motion computed, read as :data:`Pose` dicts.
+
+    Skinning and forward kinematics take the array (:func:`pose_arrays`);
+    the dicts are made only when read. ``array_to_pose`` and ``pose_to_array``
+    carry a float64 through a Python float unchanged, so either way gives the
+    same numbers. The array is a read-only copy.
+    """
+
+    __slots__ = ("_arrays",)
+
+    def __init__(self, arrays: np.ndarray) -> None:
+        a = np.array(arrays, dtype=np.float64)
+        if a.ndim != 3 or a.shape[1:] != (len(JOINTS), 3):
+            raise ValueError(f"pose frames must be (T, {len(JOINTS)}, 3) rotation vectors, got shape {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError("pose frames must be finite rotation vectors")
+        a.setflags(write=False)
+        self._arrays = a
+
+    @property
+    def arrays(self) -> np.ndarray:
+        """(T, len(JOINTS), 3) float64, read-only."""
+        return self._arrays
+
+    def __len__(self) -> int:
+        return len(self._arrays)
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [array_to_pose(q) for q in self._arrays[i]]
+        return array_to_pose(self._arrays[i])
+
+    def __eq__(self, other: object) -> bool:
+        if isinstance(other, PoseFrames):
+            return bool(np.array_equal(self._arrays, other._arrays))
+        if isinstance(other, Sequence) and not isinstance(other, (str, bytes)):
+            return list(self) == list(other)
+        return NotImplemented
+
+    __hash__ = None  # type: ignore[assignment]  # compared by value, like the list it stands for
+
+    def __repr__(self) -> str:
+        return f"PoseFrames({len(self)} frames)"
+
+
+def pose_arrays(poses: Sequence[Pose]) -> np.ndarray:
+    """``(T, len(JOINTS), 3)`` float64 rotation vectors of ``poses``: the array of
+    :class:`PoseFrames` as it is, or each :data:`Pose` dict validated (:func:`pose_to_array`)."""
+    if isinstance(poses, PoseFrames):
+        return poses.arrays
+    return np.stack([pose_to_array(q) for q in poses])
+
+
 # --------------------------------------------------------------------------- building poses (internal)
 
 
