@@ -60,6 +60,35 @@ def test_blur_on_tiny_regions_is_finite():
         assert y.shape == x.shape and torch.isfinite(y).all()
 
 
+def test_power_of_two_blur_by_slices_equals_kornia_to_the_bit():
+    # The default [1, 2, 1] / 4 blur is summed from shifted slices (0.1x the time on a person's ROI):
+    # kornia's gaussian_blur2d (conv2d) is the reference, over ROI-like shapes, leading dims, 8-bit
+    # levels with fractions, 0/1 masks and tiny crops (replicated borders).
+    from kornia.filters import gaussian_blur2d
+
+    from thermalsynth_torch import postprocess as pp
+
+    assert pp._power_of_two_taps(3, BLUR_SIGMA_121) == (0.25, 0.5, 0.25)
+    assert pp._power_of_two_taps(3, 1.3) is None and pp._power_of_two_taps(5, BLUR_SIGMA_121) is None
+    g = torch.Generator().manual_seed(3)
+    for case in range(300):
+        h, w = (int(v) for v in torch.randint(1, 90, (2,), generator=g))
+        lead = [(1, 3), (2, 3), (3,), (1, 1)][case % 4]
+        x = torch.rand(*lead, h, w, generator=g) * 255.0
+        if case % 3 == 1:
+            x = (x > 128.0).float()  # a coverage mask
+        elif case % 3 == 2:
+            x = torch.floor(x) * torch.rand(1, generator=g)  # levels scaled by a contrast
+        border = "reflect" if min(h, w) > 1 else "replicate"
+        ref = gaussian_blur2d(x.reshape(-1, 1, h, w), (3, 3), (BLUR_SIGMA_121, BLUR_SIGMA_121),
+                              border_type=border).reshape(x.shape)
+        assert torch.equal(gaussian_blur(x), ref), (case, h, w)
+    # other kernels and dtypes still go through kornia
+    x = torch.rand(1, 1, 9, 9, generator=g)
+    ref = gaussian_blur2d(x, (3, 3), (1.3, 1.3), border_type="reflect")
+    assert torch.equal(gaussian_blur(x, 3, 1.3), ref)
+
+
 # ---------------------------------------------------------------- noise
 def test_hash_uniform_is_uniform_and_counter_based():
     yy = torch.arange(256).view(-1, 1)

@@ -21,7 +21,9 @@ All tensors are ``(B, T, H, W)`` (any leading dims work), float, CPU or CUDA.
 """
 from __future__ import annotations
 
+import functools
 import inspect
+import math
 
 import torch
 from torch import Tensor, nn
@@ -38,10 +40,42 @@ BLUR_SIGMA_121 = 0.8493218
 in float32: exp(-1 / (2 sigma^2)) = 1/2, i.e. sigma = 1 / sqrt(2 ln 2), to 7 decimals."""
 
 
+@functools.lru_cache(maxsize=16)
+def _power_of_two_taps(kernel_size: int, sigma: float) -> tuple[float, ...] | None:
+    """kornia's float32 1D Gaussian taps (what :func:`gaussian_blur` convolves with)
+    when every one is a power of two, as the default [1, 2, 1] / 4 is; else None."""
+    from kornia.filters import get_gaussian_kernel1d
+
+    taps = get_gaussian_kernel1d(kernel_size, float(sigma)).reshape(-1).tolist()
+    return tuple(taps) if all(t > 0.0 and math.frexp(t)[0] == 0.5 for t in taps) else None
+
+
+def _blur_by_slices(flat: Tensor, taps: tuple[float, ...], border: str) -> Tensor:
+    """The separable blur of ``flat`` (N, 1, H, W) as sums of shifted slices, along W then H.
+
+    With power-of-two taps every product is exact, so only the order of the
+    additions could differ from kornia's conv2d: the taps are summed in kernel
+    order, as conv2d does on the CPU (tests compare the two bit for bit). A
+    3x3 blur of a person's ROI took 0.08 against 0.5-1.8 ms through kornia,
+    whose kernel set-up and conv2d call dominate at this size."""
+    r = len(taps) // 2
+    h, w = flat.shape[-2:]
+    p = torch.nn.functional.pad(flat, (r, r, r, r), mode=border)
+    acc = p[..., :, 0:w] * taps[0]
+    for k in range(1, len(taps)):
+        acc = acc + p[..., :, k:k + w] * taps[k]
+    out = acc[..., 0:h, :] * taps[0]
+    for k in range(1, len(taps)):
+        out = out + acc[..., k:k + h, :] * taps[k]
+    return out
+
+
 def gaussian_blur(x: Tensor, kernel_size: int = 3, sigma: float = BLUR_SIGMA_121) -> Tensor:
     """Gaussian blur of each ``(H, W)`` image of ``x`` ``(..., H, W)``.
 
     Borders are reflected. ``sigma == 0`` or ``kernel_size == 1`` returns ``x``.
+    Kernels whose taps are powers of two (the default [1, 2, 1] / 4) are applied
+    as shifted sums of slices, kornia's result to the bit; others through kornia.
     """
     from kornia.filters import gaussian_blur2d
 
@@ -55,6 +89,9 @@ def gaussian_blur(x: Tensor, kernel_size: int = 3, sigma: float = BLUR_SIGMA_121
     flat = x.reshape(-1, 1, h, w)
     # reflect padding needs at least pad+1 pixels; tiny crops fall back to replicate.
     border = "reflect" if min(h, w) > kernel_size // 2 else "replicate"
+    taps = _power_of_two_taps(kernel_size, float(sigma)) if x.dtype == torch.float32 else None
+    if taps is not None:
+        return _blur_by_slices(flat, taps, border).reshape(x.shape)
     out = gaussian_blur2d(flat, (kernel_size, kernel_size), (sigma, sigma), border_type=border)
     return out.reshape(x.shape)
 
