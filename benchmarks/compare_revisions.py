@@ -2,6 +2,9 @@
 session (the machine is shared: only ratios within one run mean anything).
 The fall motions alone (``fall_motion``: motion draws of the fall kinds in
 turn, no body or rendering), then fall, no-fall and the default mix clips,
+each per second of wall time and (``_cpu``) per second of the process's CPU
+time (its GL driver's threads included), which waits for other tenants of a
+shared machine inflate less than the wall clock,
 the dataset's stream in one process each (one torch thread, like one
 DataLoader worker), background cache warmed where there is one. Each revision reads its own
 ``--config`` (default ``configs/default.yaml``, the shipped default; ``builtin``
@@ -45,10 +48,11 @@ cfg = load_config(cfg_path, [])
 params, kinds, rng = motion_params(cfg), cfg.motion.fall_kinds, np.random.default_rng(0)
 for i in range(10):
     sample_motion(kinds[i % len(kinds)], rng, params, cfg.clip.n_frames, 1.75)
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 for i in range(int(sys.argv[2])):
     sample_motion(kinds[i % len(kinds)], rng, params, cfg.clip.n_frames, 1.75)
 out["fall_motion"] = int(sys.argv[2]) / (time.perf_counter() - t0)
+out["fall_motion_cpu"] = int(sys.argv[2]) / (time.process_time() - c0)
 for name, ov in (("fall", ["motion.fall_ratio=1.0"]), ("no_fall", ["motion.fall_ratio=0.0"]), ("mix", [])):
     ds = ThermalSynthDataset(load_config(cfg_path, ov), num_samples=int(sys.argv[2]))
     for i in range(5):
@@ -56,10 +60,13 @@ for name, ov in (("fall", ["motion.fall_ratio=1.0"]), ("no_fall", ["motion.fall_
     st = ds._worker()
     for j in range(min(len(st.source), ds.config.dataset.background_cache)):  # nothing to warm without a cache
         _background(st, ds.config, j)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in ds:  # the stream a loader worker runs (a revision with dataset.generation_batch: clips together)
         pass
     out[name] = int(sys.argv[2]) / (time.perf_counter() - t0)
+    # per second of this process's CPU time (its GL driver's threads included): the time it
+    # waits for a core other tenants hold does not count
+    out[name + "_cpu"] = int(sys.argv[2]) / (time.process_time() - c0)
 print(json.dumps(out))
 '''
 
@@ -95,7 +102,7 @@ def main() -> None:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(before)],
                            capture_output=True)
     mean = {k: {c: statistics.fmean(r[c] for r in v) for c in v[0]} for k, v in runs.items()}
-    print(f"\n{'':12s} {'before':>8s} {'after':>8s} {'ratio':>6s}  (per second, mean of {args.rounds} rounds)")
+    print(f"\n{'':12s} {'before':>8s} {'after':>8s} {'ratio':>6s}  (per second of wall / CPU time, mean of {args.rounds} rounds)")
     for c in mean["before"]:
         print(f"{c:12s} {mean['before'][c]:8.1f} {mean['after'][c]:8.1f} {mean['after'][c] / mean['before'][c]:6.2f}")
     out = ROOT / "benchmarks" / "results"

@@ -424,6 +424,16 @@ def person_render_box(st: WorkerState, person: Person) -> Box | None:
     return align_box(box, (h, w), JPEG_ALIGN)
 
 
+def _hide_occluded(part: np.ndarray, mask: np.ndarray, occlusion: np.ndarray, window: Box) -> None:
+    """In place: the rendered ``mask`` (T, H, W) 0 and ``part`` -1 where the near
+    occluders (``occlusion`` bool (H, W)) hide the person, inside the rendered
+    ``window`` only: outside it both are already empty (0 and -1)."""
+    r, c = window.slices()
+    m = mask[:, r, c]
+    m *= ~occlusion[r, c]
+    part[:, r, c][m == 0] = -1
+
+
 def person_layers(cfg: Config, st: WorkerState, person: Person, occlusion: np.ndarray,
                   rng: np.random.Generator, skip_unseen: bool = False) -> PersonLayers | None:
     """Clothing drawn from ``rng`` and the person rendered in every frame; ``None``
@@ -440,9 +450,9 @@ def person_layers(cfg: Config, st: WorkerState, person: Person, occlusion: np.nd
     albedo_parts = sample_clothing(rng, len(PARTS), PARTS)
     if skip_unseen and not may_show_in_crop(cfg, st, person, occlusion):
         return None
-    albedo, part, mask = _render_person(st, person, albedo_parts, box if cfg.scene.render_roi else Box(0, h, 0, w))
-    mask *= ~occlusion
-    part[mask == 0] = -1
+    window = box if cfg.scene.render_roi else Box(0, h, 0, w)
+    albedo, part, mask = _render_person(st, person, albedo_parts, window)
+    _hide_occluded(part, mask, occlusion, window)
     return PersonLayers(albedo, part, mask, box, albedo_parts)
 
 
@@ -498,9 +508,9 @@ def crowd_layers(cfg: Config, st: WorkerState, crowd: list[Person], main: Person
     meshes = [person_meshes(p.vertices_world, p.faces, p.face_part, tables[k], k, f"person {k}")
               for k, p in enumerate(crowd)]
     per_frame = [[m[i] for m in meshes] for i in range(len(crowd[0].vertices_world))]
-    albedo, part, mask = render_people(st, per_frame, box if cfg.scene.render_roi else Box(0, h, 0, w), st.occluders)
-    mask *= ~occlusion
-    part[mask == 0] = -1
+    window = box if cfg.scene.render_roi else Box(0, h, 0, w)
+    albedo, part, mask = render_people(st, per_frame, window, st.occluders)
+    _hide_occluded(part, mask, occlusion, window)
     return PersonLayers(albedo, part, mask, box)
 
 
