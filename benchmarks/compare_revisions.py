@@ -2,9 +2,6 @@
 session (the machine is shared: only ratios within one run mean anything).
 The fall motions alone (``fall_motion``: motion draws of the fall kinds in
 turn, no body or rendering), then fall, no-fall and the default mix clips,
-each per second of wall time and (``_cpu``) per second of the process's CPU
-time (its GL driver's threads included), which waits for other tenants of a
-shared machine inflate less than the wall clock,
 the dataset's stream in one process each (one torch thread, like one
 DataLoader worker), background cache warmed where there is one. Each revision reads its own
 ``--config`` (default ``configs/default.yaml``, the shipped default; ``builtin``
@@ -12,9 +9,13 @@ for the built-in defaults the paper presets start from). Writes
 benchmarks/results/compare_revisions.json.
 
     python benchmarks/compare_revisions.py --before 16223d1 [--after WORKTREE] [-n 200] [--rounds 2] [--config C]
+                                           [--together]
 
 ``--before`` is checked out into a temporary git worktree; ``--after``
-defaults to this working tree.
+defaults to this working tree. ``--together`` runs the two revisions at once,
+one process each, one section at a time (both finish a section before the
+next starts): the drift of a shared machine between minutes then reaches both
+alike, at the cost of the two contending for the cores, caches and memory.
 """
 from __future__ import annotations
 
@@ -40,43 +41,64 @@ from thermalsynth_torch.dataset import ThermalSynthDataset
 from thermalsynth_torch.sample import _background
 out = {}
 cfg_path = None if sys.argv[3] == "builtin" else os.path.join(sys.argv[1], sys.argv[3])
-# the fall motions alone (no body, no rendering): draws per second over the fall kinds in turn
-import numpy as np
-from thermalsynth_torch.motion import sample_motion
-from thermalsynth_torch.sample import motion_params
-cfg = load_config(cfg_path, [])
-params, kinds, rng = motion_params(cfg), cfg.motion.fall_kinds, np.random.default_rng(0)
-for i in range(10):
-    sample_motion(kinds[i % len(kinds)], rng, params, cfg.clip.n_frames, 1.75)
-t0, c0 = time.perf_counter(), time.process_time()
-for i in range(int(sys.argv[2])):
-    sample_motion(kinds[i % len(kinds)], rng, params, cfg.clip.n_frames, 1.75)
-out["fall_motion"] = int(sys.argv[2]) / (time.perf_counter() - t0)
-out["fall_motion_cpu"] = int(sys.argv[2]) / (time.process_time() - c0)
+sections = sys.argv[4].split(",")
+if "fall_motion" in sections:
+    # the fall motions alone (no body, no rendering): draws per second over the fall kinds in turn
+    import numpy as np
+    from thermalsynth_torch.motion import sample_motion
+    from thermalsynth_torch.sample import motion_params
+    cfg = load_config(cfg_path, [])
+    params, kinds, rng = motion_params(cfg), cfg.motion.fall_kinds, np.random.default_rng(0)
+    for i in range(10):
+        sample_motion(kinds[i % len(kinds)], rng, params, cfg.clip.n_frames, 1.75)
+    t0 = time.perf_counter()
+    for i in range(int(sys.argv[2])):
+        sample_motion(kinds[i % len(kinds)], rng, params, cfg.clip.n_frames, 1.75)
+    out["fall_motion"] = int(sys.argv[2]) / (time.perf_counter() - t0)
 for name, ov in (("fall", ["motion.fall_ratio=1.0"]), ("no_fall", ["motion.fall_ratio=0.0"]), ("mix", [])):
+    if name not in sections:
+        continue
     ds = ThermalSynthDataset(load_config(cfg_path, ov), num_samples=int(sys.argv[2]))
     for i in range(5):
         ds.sample(10**6 + i)
     st = ds._worker()
     for j in range(min(len(st.source), ds.config.dataset.background_cache)):  # nothing to warm without a cache
         _background(st, ds.config, j)
-    t0, c0 = time.perf_counter(), time.process_time()
+    t0 = time.perf_counter()
     for _ in ds:  # the stream a loader worker runs (a revision with dataset.generation_batch: clips together)
         pass
     out[name] = int(sys.argv[2]) / (time.perf_counter() - t0)
-    # per second of this process's CPU time (its GL driver's threads included): the time it
-    # waits for a core other tenants hold does not count
-    out[name + "_cpu"] = int(sys.argv[2]) / (time.process_time() - c0)
 print(json.dumps(out))
 '''
+SECTIONS = ("fall_motion", "fall", "no_fall", "mix")
+
+
+def _start(tree: Path, n: int, config: str, sections: tuple[str, ...] = SECTIONS) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-c", MEASURE, str(tree), str(n), config, ",".join(sections)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tempfile.gettempdir(),
+                            env={**os.environ, "OMP_NUM_THREADS": "1"})
+
+
+def _result(proc: subprocess.Popen, tree: Path) -> dict:
+    out, err = proc.communicate()
+    if proc.returncode:
+        raise SystemExit(f"measuring {tree} failed:\n{err[-2000:]}")
+    return json.loads(out.strip().splitlines()[-1])
 
 
 def measure(tree: Path, n: int, config: str) -> dict:
-    r = subprocess.run([sys.executable, "-c", MEASURE, str(tree), str(n), config], capture_output=True, text=True,
-                       cwd=tempfile.gettempdir(), env={**os.environ, "OMP_NUM_THREADS": "1"})
-    if r.returncode:
-        raise SystemExit(f"measuring {tree} failed:\n{r.stderr[-2000:]}")
-    return json.loads(r.stdout.strip().splitlines()[-1])
+    return _result(_start(tree, n, config), tree)
+
+
+def measure_together(trees: tuple[tuple[str, Path], ...], n: int, config: str) -> list[tuple[str, dict]]:
+    # one section at a time, both revisions at once: each section of one is timed while the same
+    # section of the other runs (a faster revision would otherwise meet the other's heavier sections)
+    res: dict[str, dict] = {name: {} for name, _ in trees}
+    for section in SECTIONS:
+        procs = [(name, tree, _start(tree, n, config, (section,))) for name, tree in trees]
+        for name, tree, proc in procs:
+            res[name].update(_result(proc, tree))
+    return list(res.items())
 
 
 def main() -> None:
@@ -85,6 +107,10 @@ def main() -> None:
     ap.add_argument("--after", type=Path, default=ROOT, help="a working tree (default: this one)")
     ap.add_argument("-n", type=int, default=200)
     ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--together", action="store_true",
+                    help="run the two revisions at once, section by section, one process each (a machine "
+                         "with >= 2 cores): both see the same drift of a shared machine, at the cost of their "
+                         "contending with each other")
     ap.add_argument("--config", default="configs/default.yaml",
                     help="config path relative to each tree, or 'builtin' (default: configs/default.yaml)")
     args = ap.parse_args()
@@ -94,21 +120,28 @@ def main() -> None:
                        check=True, capture_output=True)
         try:
             runs: dict[str, list[dict]] = {"before": [], "after": []}
+            trees = (("before", before), ("after", args.after))
             for _ in range(args.rounds):
-                for name, tree in (("before", before), ("after", args.after)):
-                    runs[name].append(measure(tree, args.n, args.config))
-                    print(name, {k: round(v, 1) for k, v in runs[name][-1].items()}, flush=True)
+                if args.together:
+                    done = measure_together(trees, args.n, args.config)
+                else:
+                    done = [(name, measure(tree, args.n, args.config)) for name, tree in trees]
+                for name, res in done:
+                    runs[name].append(res)
+                    print(name, {k: round(v, 1) for k, v in res.items()}, flush=True)
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(before)],
                            capture_output=True)
     mean = {k: {c: statistics.fmean(r[c] for r in v) for c in v[0]} for k, v in runs.items()}
-    print(f"\n{'':12s} {'before':>8s} {'after':>8s} {'ratio':>6s}  (per second of wall / CPU time, mean of {args.rounds} rounds)")
+    print(f"\n{'':12s} {'before':>8s} {'after':>8s} {'ratio':>6s}  (per second, mean of {args.rounds} rounds"
+          f"{', the revisions together' if args.together else ''})")
     for c in mean["before"]:
         print(f"{c:12s} {mean['before'][c]:8.1f} {mean['after'][c]:8.1f} {mean['after'][c] / mean['before'][c]:6.2f}")
     out = ROOT / "benchmarks" / "results"
     out.mkdir(parents=True, exist_ok=True)
     (out / "compare_revisions.json").write_text(json.dumps(
-        {"before": args.before, "after": str(args.after), "config": args.config, "n": args.n, "runs": runs,
+        {"before": args.before, "after": str(args.after), "config": args.config, "n": args.n,
+         "together": args.together, "runs": runs,
          "mean": mean}, indent=1))
 
 
