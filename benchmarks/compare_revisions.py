@@ -16,6 +16,9 @@ defaults to this working tree. ``--together`` runs the two revisions at once,
 one process each, one section at a time (both finish a section before the
 next starts): the drift of a shared machine between minutes then reaches both
 alike, at the cost of the two contending for the cores, caches and memory.
+Their timed loops overlap only mostly (start-up and warm-up differ, and the
+faster one ends first, leaving the other alone), which pulls the ratio
+slightly towards 1.
 """
 from __future__ import annotations
 
@@ -74,13 +77,21 @@ SECTIONS = ("fall_motion", "fall", "no_fall", "mix")
 
 
 def _start(tree: Path, n: int, config: str, sections: tuple[str, ...] = SECTIONS) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-c", MEASURE, str(tree), str(n), config, ",".join(sections)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tempfile.gettempdir(),
+    # stderr to a file, not a pipe: a process whose pipe is not read yet (the second of --together)
+    # must not stall on a full one while it is timed
+    err = tempfile.TemporaryFile(mode="w+")
+    proc = subprocess.Popen([sys.executable, "-c", MEASURE, str(tree), str(n), config, ",".join(sections)],
+                            stdout=subprocess.PIPE, stderr=err, text=True, cwd=tempfile.gettempdir(),
                             env={**os.environ, "OMP_NUM_THREADS": "1"})
+    proc.err_file = err  # type: ignore[attr-defined]
+    return proc
 
 
 def _result(proc: subprocess.Popen, tree: Path) -> dict:
-    out, err = proc.communicate()
+    out, _ = proc.communicate()
+    proc.err_file.seek(0)  # type: ignore[attr-defined]
+    err = proc.err_file.read()  # type: ignore[attr-defined]
+    proc.err_file.close()  # type: ignore[attr-defined]
     if proc.returncode:
         raise SystemExit(f"measuring {tree} failed:\n{err[-2000:]}")
     return json.loads(out.strip().splitlines()[-1])
@@ -96,8 +107,14 @@ def measure_together(trees: tuple[tuple[str, Path], ...], n: int, config: str) -
     res: dict[str, dict] = {name: {} for name, _ in trees}
     for section in SECTIONS:
         procs = [(name, tree, _start(tree, n, config, (section,))) for name, tree in trees]
-        for name, tree, proc in procs:
-            res[name].update(_result(proc, tree))
+        try:
+            for name, tree, proc in procs:
+                res[name].update(_result(proc, tree))
+        finally:  # one failed: stop the other before its worktree goes
+            for _, _, proc in procs:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
     return list(res.items())
 
 

@@ -699,6 +699,20 @@ def test_lazy_events_find_once_shared_by_views_and_shift_like_floats():
         assert type(copied) is dict and copied == {"x": 2.0}
     with pytest.raises(KeyError):
         ev["d"]
+    nan_view = LazyEvents({}, {"x": lambda: math.nan}, ("x",)).shifted(1.0)
+    assert nan_view["x"] is nan_view["x"] and nan_view == nan_view  # one NaN object, as a dict holds
+    tries = []
+
+    def flaky():
+        tries.append(1)
+        if len(tries) == 1:
+            raise RuntimeError("first try fails")
+        return 4.0
+
+    ev2 = LazyEvents({}, {"y": flaky}, ("y",))
+    with pytest.raises(RuntimeError):
+        ev2["y"]
+    assert ev2["y"] == 4.0 and dict(ev2) == {"y": 4.0}  # a finder that raised is not lost
     with pytest.raises(ValueError, match="already shifted"):
         view.shifted(1.0)
     with pytest.raises(ValueError, match="each event once"):

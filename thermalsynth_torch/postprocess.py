@@ -57,7 +57,9 @@ def _blur_by_slices(flat: Tensor, taps: tuple[float, ...], border: str) -> Tenso
     additions could differ from kornia's conv2d: the taps are summed in kernel
     order, as conv2d does on the CPU (tests compare the two bit for bit). A
     3x3 blur of a person's ROI took 0.08 against 0.5-1.8 ms through kornia,
-    whose kernel set-up and conv2d call dominate at this size."""
+    whose kernel set-up and conv2d call dominate at this size. On CUDA the
+    same exact float32 sums run (no TF32 convolution), so the result may
+    differ from cuDNN's by its rounding, not from the CPU's."""
     r = len(taps) // 2
     h, w = flat.shape[-2:]
     p = torch.nn.functional.pad(flat, (r, r, r, r), mode=border)

@@ -297,7 +297,7 @@ class LazyEvents(Mapping[str, float]):
     dict of its times.
     """
 
-    __slots__ = ("_times", "_finders", "_order", "_t0")
+    __slots__ = ("_times", "_finders", "_order", "_t0", "_shifted")
 
     def __init__(self, known: Mapping[str, float], finders: Mapping[str, Callable[[], float]],
                  order: Sequence[str]) -> None:
@@ -305,6 +305,7 @@ class LazyEvents(Mapping[str, float]):
         self._finders: dict[str, Callable[[], float]] = dict(finders)  # shared with the views
         self._order = tuple(order)
         self._t0: float | None = None
+        self._shifted: dict[str, float] = {}  # a view's own times, made once: a NaN read twice is one object
         named = list(self._times) + list(self._finders)
         if sorted(named) != sorted(self._order) or len(set(self._order)) != len(self._order):
             raise ValueError(f"order {self._order} must name each event once, known ({sorted(self._times)}) "
@@ -316,14 +317,21 @@ class LazyEvents(Mapping[str, float]):
             raise ValueError("shifted: shift the motion's own events, not a view already shifted")
         view = object.__new__(LazyEvents)
         view._times, view._finders, view._order, view._t0 = self._times, self._finders, self._order, float(t0)
+        view._shifted = {}
         return view
 
     def __getitem__(self, key: str) -> float:
+        if self._t0 is not None and key in self._shifted:
+            return self._shifted[key]
         if key not in self._times:
-            find = self._finders.pop(key)  # KeyError for a name that is no event
-            self._times[key] = find()
+            # KeyError for a name that is no event; a finder that raises stays, to raise again
+            self._times[key] = self._finders[key]()
+            del self._finders[key]
         v = self._times[key]
-        return v if self._t0 is None else float(v - self._t0)
+        if self._t0 is None:
+            return v
+        self._shifted[key] = out = float(v - self._t0)
+        return out
 
     def __iter__(self) -> Iterator[str]:
         return iter(self._order)
