@@ -30,6 +30,7 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from typing import IO
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -76,24 +77,24 @@ print(json.dumps(out))
 SECTIONS = ("fall_motion", "fall", "no_fall", "mix")
 
 
-def _start(tree: Path, n: int, config: str, sections: tuple[str, ...] = SECTIONS) -> subprocess.Popen:
+def _start(tree: Path, n: int, config: str,
+           sections: tuple[str, ...] = SECTIONS) -> tuple[subprocess.Popen, IO[str]]:
     # stderr to a file, not a pipe: a process whose pipe is not read yet (the second of --together)
     # must not stall on a full one while it is timed
     err = tempfile.TemporaryFile(mode="w+")
     proc = subprocess.Popen([sys.executable, "-c", MEASURE, str(tree), str(n), config, ",".join(sections)],
                             stdout=subprocess.PIPE, stderr=err, text=True, cwd=tempfile.gettempdir(),
                             env={**os.environ, "OMP_NUM_THREADS": "1"})
-    proc.err_file = err  # type: ignore[attr-defined]
-    return proc
+    return proc, err
 
 
-def _result(proc: subprocess.Popen, tree: Path) -> dict:
+def _result(started: tuple[subprocess.Popen, IO[str]], tree: Path) -> dict:
+    proc, err = started
     out, _ = proc.communicate()
-    proc.err_file.seek(0)  # type: ignore[attr-defined]
-    err = proc.err_file.read()  # type: ignore[attr-defined]
-    proc.err_file.close()  # type: ignore[attr-defined]
-    if proc.returncode:
-        raise SystemExit(f"measuring {tree} failed:\n{err[-2000:]}")
+    with err:
+        err.seek(0)
+        if proc.returncode:
+            raise SystemExit(f"measuring {tree} failed:\n{err.read()[-2000:]}")
     return json.loads(out.strip().splitlines()[-1])
 
 
@@ -106,12 +107,12 @@ def measure_together(trees: tuple[tuple[str, Path], ...], n: int, config: str) -
     # section of the other runs (a faster revision would otherwise meet the other's heavier sections)
     res: dict[str, dict] = {name: {} for name, _ in trees}
     for section in SECTIONS:
-        procs = [(name, tree, _start(tree, n, config, (section,))) for name, tree in trees]
+        started = [(name, tree, _start(tree, n, config, (section,))) for name, tree in trees]
         try:
-            for name, tree, proc in procs:
-                res[name].update(_result(proc, tree))
+            for name, tree, one in started:
+                res[name].update(_result(one, tree))
         finally:  # one failed: stop the other before its worktree goes
-            for _, _, proc in procs:
+            for _, _, (proc, _) in started:
                 if proc.poll() is None:
                     proc.kill()
                     proc.wait()

@@ -355,8 +355,6 @@ def shift_events(events: Mapping[str, float], t0: float) -> Mapping[str, float]:
     return {k: float(v - t0) for k, v in events.items()}
 
 
-
-
 @dataclasses.dataclass(frozen=True, eq=False)
 class MotionClip:
     """One sampled motion at ``T`` frames.
