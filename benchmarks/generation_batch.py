@@ -15,12 +15,13 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from child_run import run_child  # noqa: E402
 
 MEASURE = r'''
 import hashlib, json, os, resource, sys, time
@@ -58,11 +59,8 @@ print(json.dumps({"clips_per_s": n / wall, "rss_before_mib": before, "rss_after_
 
 
 def measure(n: int, size: int, config: str, overrides: list[str]) -> dict:
-    r = subprocess.run([sys.executable, "-c", MEASURE, str(ROOT), str(n), str(size), config, json.dumps(overrides)],
-                       capture_output=True, text=True, cwd=tempfile.gettempdir())
-    if r.returncode:
-        raise SystemExit(f"generation_batch={size} failed:\n{r.stderr[-2000:]}")
-    return json.loads(r.stdout.strip().splitlines()[-1])
+    return run_child(MEASURE, [str(ROOT), str(n), str(size), config, json.dumps(overrides)],
+                     f"generation_batch={size}")
 
 
 def main() -> None:
@@ -73,6 +71,8 @@ def main() -> None:
     ap.add_argument("--config", default=str(ROOT / "configs" / "default.yaml"))
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args()
+    if Path(args.config).is_file():  # the runs start in a temporary folder: a relative path must not lose its way
+        args.config = str(Path(args.config).resolve())
     runs: dict[int, list[dict]] = {s: [] for s in args.sizes}
     for r in range(args.rounds):
         for size in args.sizes if r % 2 == 0 else args.sizes[::-1]:

@@ -91,7 +91,7 @@ train:
   out_dir: runs/quick
   log_every: 10
 dataset:
-  epoch_size: 15000        # fresh clips per epoch: 469 fresh steps of 32, each followed by 2 replayed ones
+  epoch_size: 15000        # fresh clips per epoch: 469 fresh steps of 32, each but the last followed by 2 replayed ones (936)
   max_resample: 200        # the contrast rule below redraws faint falls too: about 10 tries per after-entry fall
   min_visible_contrast: 16 # a fall must stand out of the water texture (README, "What a fall label means")
   after_entry_windows: 4   # other frame windows of an invisible after-entry fall first: samples of the same distribution, 0.72x the time per after-entry fall

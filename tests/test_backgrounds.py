@@ -547,6 +547,11 @@ def test_dataset_constructor_rejects_a_missing_background_path(source, tmp_path)
     cfg = _cfg(source, missing)
     text = _one_line_error(ThermalSynthDataset, cfg)
     assert text.startswith("background.path: ") and str(missing) in text and "no such folder" in text
+    if source == "folder":  # a file where the folder should be is named as such
+        afile = tmp_path / "frame.png"
+        afile.write_bytes(b"")
+        text = _one_line_error(ThermalSynthDataset, _cfg(source, afile))
+        assert text.startswith("background.path: ") and "a file, not a folder" in text
 
 
 def test_dataset_constructor_rejects_a_folder_without_images(tmp_path):

@@ -62,3 +62,25 @@ def test_rng_state_round_trip():
     torch.rand(3)
     set_rng_state(st, torch.device("cpu"))
     assert torch.equal(torch.rand(5), a)
+
+
+class UnsafeObject:
+    """A class a weights-only load does not allow (module level: pickle must find it)."""
+
+
+def test_a_file_that_is_no_checkpoint_is_named_so_and_an_unsafe_one_is_offered_trust(tmp_path):
+    for name, data in (("garbage.pt", b"garbage\n"), ("random.pt", bytes(range(7, 107))), ("empty.pt", b""),
+                       ("config.pt", b"train:\n  lr: 0.003\n")):
+        (tmp_path / name).write_bytes(data)
+        for trust in (False, True):
+            with pytest.raises(CheckpointError, match="not a torch checkpoint") as e:
+                read_checkpoint(tmp_path / name, trust=trust)
+            assert "--trust-checkpoint" not in str(e.value) and name in str(e.value)
+
+    cfg = load_config()
+    ck = checkpoint_dict("last", small_cnn(2, 3), "alexnet", 2, 3, cfg)
+    ck["extra"] = UnsafeObject()  # an object a weights-only load refuses, in a real torch.save archive
+    torch.save(ck, tmp_path / "unsafe.pt")
+    with pytest.raises(CheckpointError, match="pass --trust-checkpoint"):
+        read_checkpoint(tmp_path / "unsafe.pt")
+    assert isinstance(read_checkpoint(tmp_path / "unsafe.pt", trust=True)["extra"], UnsafeObject)

@@ -65,6 +65,20 @@ def test_override_sets_nested_value_and_parses_yaml_types():
     assert parse_override("a.b.c=[1, 2]") == {"a": {"b": {"c": [1, 2]}}}
 
 
+def test_exponents_without_a_dot_are_numbers_in_overrides_and_files(tmp_path):
+    # YAML 1.1 (PyYAML) reads 1e-3 as a string; the config loader reads it as the number a user means
+    cfg = load_config(None, ["train.lr=1e-3", "shader.gain=5E-1"])
+    assert cfg.train.lr == 0.001 and cfg.shader.gain == 0.5
+    (tmp_path / "c.yaml").write_text("train:\n  lr: 2e-4\n  weight_decay: -1.5e+0\n")
+    with pytest.raises(ConfigError, match="train.weight_decay"):  # read as -1.5, then out of range
+        load_config(tmp_path / "c.yaml")
+    (tmp_path / "c.yaml").write_text("train:\n  lr: 2e-4\n")
+    assert load_config(tmp_path / "c.yaml").train.lr == 0.0002
+    assert parse_override("a.b=1e5") == {"a": {"b": 100000.0}} and parse_override("a.b=e5") == {"a": {"b": "e5"}}
+    with pytest.raises(ConfigError, match="dataset.epoch_size: expected an integer, got 1000.0"):
+        load_config(None, ["dataset.epoch_size=1e3"])
+
+
 def test_int_is_accepted_for_float_but_not_bool():
     assert load_config(None, ["shader.temperature_k=300"]).shader.temperature_k == 300.0
     with pytest.raises(ConfigError, match="shader.temperature_k"):

@@ -3,6 +3,7 @@ import os
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -251,7 +252,35 @@ def test_constructing_the_dataset_creates_no_gl_context():
         "d = ThermalSynthDataset(None, num_samples=2)\n"
         "assert d._state is None and not render.has_worker_context()\n"
         "assert 'pyrender' not in sys.modules and 'OpenGL' not in sys.modules\n"
+        # what every worker's first sample imports, so that forked workers inherit it (dataset._import_worker_modules)
+        "assert 'anny' in sys.modules and 'kornia' in sys.modules\n"
         "print('ok')\n"
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and "ok" in r.stdout, r.stderr
+
+
+class _OpenCVThreadProbe(ThermalSynthDataset):
+    """Yields the OpenCV thread count once the dataset has set up its worker state."""
+
+    def __iter__(self):
+        self._worker()
+        yield torch.tensor(cv2.getNumThreads())
+
+
+def test_dataloader_workers_run_opencv_on_one_thread_and_the_samples_do_not_depend_on_it():
+    cfg = load_config(None, ["background.n_clips=8"])
+    before = cv2.getNumThreads()
+    got = [int(x) for x in DataLoader(_OpenCVThreadProbe(cfg, num_samples=2), batch_size=None, num_workers=1)]
+    assert got == [1]  # as torch gives each worker one intra-op thread
+    _OpenCVThreadProbe(cfg, num_samples=2)._worker()
+    assert cv2.getNumThreads() == before  # the process that is not a worker keeps its own pool
+    ds = ThermalSynthDataset(cfg, num_samples=4)
+    try:
+        cv2.setNumThreads(1)
+        one = [ds.sample(i)[0] for i in range(4)]
+        cv2.setNumThreads(4)
+        four = [ds.sample(i)[0] for i in range(4)]
+    finally:
+        cv2.setNumThreads(before)
+    assert all(torch.equal(a, b) for a, b in zip(one, four, strict=True))

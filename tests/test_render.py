@@ -466,6 +466,31 @@ def test_dataloader_workers_render_in_their_own_contexts():
     assert out["parent_again_equal"] and out["parent_ctx_pid"] == out["parent_pid"]
 
 
+def test_llvmpipe_rasterises_in_the_calling_thread_unless_told_and_the_pixels_are_the_same():
+    # gl_context sets LP_NUM_THREADS=0 by default (benchmarks/worker_threads.py); a value the user set wins,
+    # and the thread count changes no pixel of any layer.
+    tests_dir = str(Path(__file__).resolve().parent)
+    code = (f"import sys, os, hashlib, json; sys.path.insert(0, {tests_dir!r})\n"
+            "import numpy as np, test_render\n"
+            "from thermalsynth_torch.render import render_layers\n"
+            "h = hashlib.sha256()\n"
+            "for s in range(3):\n"
+            "    lay = render_layers(*test_render.quay_scene(np.random.default_rng(s)))\n"
+            "    for k in test_render.LAYERS: h.update(np.ascontiguousarray(getattr(lay, k)).tobytes())\n"
+            "print('RESULT ' + json.dumps({'lp': os.environ.get('LP_NUM_THREADS'), 'digest': h.hexdigest()}))\n")
+    out = {}
+    for lp in (None, "2", "0"):
+        env = {k: v for k, v in os.environ.items() if k != "LP_NUM_THREADS"}
+        env["PYTHONPATH"] = os.pathsep.join([str(Path(tests_dir).parent), os.environ.get("PYTHONPATH", "")])
+        if lp is not None:
+            env["LP_NUM_THREADS"] = lp
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env)
+        assert r.returncode == 0, r.stderr[-2000:]
+        out[lp] = json.loads([ln for ln in r.stdout.splitlines() if ln.startswith("RESULT ")][-1][7:])
+    assert out[None]["lp"] == "0" and out["2"]["lp"] == "2" and out["0"]["lp"] == "0"
+    assert out[None]["digest"] == out["2"]["digest"] == out["0"]["digest"]
+
+
 # --------------------------------------------------------------------------- projected_box vs rendered pixels
 
 

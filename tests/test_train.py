@@ -189,8 +189,15 @@ def test_short_run_learns_and_writes_its_files(tmp_path, capsys):
     args = tiny(out, "dataset.epoch_size=192", "train.epochs=2", "train.lr=0.02", "train.val_size=64",
                 "train.test_size=64", "train.num_workers=2", "eval.batch_size=32", "shader.gain=1.0",
                 "motion.empty_ratio=1.0")
+    # An earlier run's files in the folder: a fresh run replaces them, not continues them.
+    (out / "eval").mkdir(parents=True)
+    (out / "eval" / "synthetic_metrics.json").write_text("{}")
+    (out / "log.jsonl").write_text('{"epoch": 7}\n')
+    (out / "best.pt").write_bytes(b"an earlier model")
     assert T.main(args) == 0
     printed = capsys.readouterr().out
+    assert f"{out}: a fresh run: the earlier run's log.jsonl, best.pt, eval/ removed" in printed
+    assert not (out / "eval").exists()
     assert "train:" in printed and TINY_NET in printed  # the resolved config is printed ...
     saved = load_config(out / "config.yaml")  # ... and saved, loadable
     assert saved.train.model == TINY_NET and saved.shader.gain == 1.0

@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import pickle
+import zipfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -112,6 +113,14 @@ def read_checkpoint(path: str | Path, trust: bool = False) -> dict:
     p = Path(path)
     if not p.is_file():
         raise CheckpointError(f"{p}: checkpoint file does not exist" if not p.exists() else f"{p}: not a file")
+    with open(p, "rb") as f:
+        head = f.read(4)
+    # torch.save writes a zip archive (a legacy one, a pickle stream: PROTO opcode 0x80 first). Told apart here,
+    # since a weights-only load refuses both a foreign file and a checkpoint holding unsafe objects with the same
+    # UnpicklingError, and only the second is worth --trust-checkpoint.
+    if not (zipfile.is_zipfile(p) or head[:1] == b"\x80"):
+        raise CheckpointError(f"{p}: not a torch checkpoint (neither the zip archive torch.save writes nor a "
+                              f"legacy pickle; it starts with {head!r})")
     try:
         ckpt = torch.load(p, map_location="cpu", weights_only=not trust)
     except pickle.UnpicklingError as e:

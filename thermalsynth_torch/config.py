@@ -14,6 +14,7 @@ import dataclasses
 import importlib.resources
 import math
 import os
+import re
 import types
 import typing
 from collections.abc import Mapping, Sequence
@@ -393,7 +394,8 @@ class TrainConfig:
                                               "replays_per_fresh is set")
     replays_per_fresh: int | None = _f(None, ge=0, le=99,
                                        doc="passes: auto: exactly this many replayed steps after every fresh "
-                                           "batch, so the run's steps do not depend on how fast the machine "
+                                           "batch but the epoch's last (replays_per_fresh x (fresh steps - 1) an "
+                                           "epoch), so the run's steps do not depend on how fast the machine "
                                            "makes clips (the step waits for the generator where it is slower; "
                                            "the same steps on any machine); null: as many as fit while the "
                                            "next fresh batch is made, at most max_passes - 1")
@@ -792,6 +794,22 @@ def _deep_merge(base: dict, update: Mapping[str, Any]) -> dict:
     return out
 
 
+class _ConfigLoader(yaml.SafeLoader):
+    """YAML's safe loader that also reads ``1e-3`` and ``5E4`` as numbers:
+    YAML 1.1, which PyYAML follows, wants a dot in a float (``1.0e-3``) and
+    reads the rest as strings, which a float field would then refuse."""
+
+
+_ConfigLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+)$"""),
+    list("-+0123456789"))
+
+
+def _load_yaml(text: str) -> Any:
+    return yaml.load(text, Loader=_ConfigLoader)  # noqa: S506 - a SafeLoader subclass
+
+
 def parse_override(text: str) -> dict:
     """``"section.key=value"`` -> nested dict; ``value`` is parsed as YAML."""
     if "=" not in text:
@@ -801,7 +819,7 @@ def parse_override(text: str) -> dict:
     if not all(parts):
         raise ConfigError(f"override {text!r}: empty key component")
     try:
-        value = yaml.safe_load(raw) if raw.strip() else None
+        value = _load_yaml(raw) if raw.strip() else None
     except yaml.YAMLError as e:
         raise ConfigError(f"override {text!r}: value is not valid YAML ({e})") from None
     node: dict = {}
@@ -969,7 +987,7 @@ def load_config(path: str | os.PathLike | None = None, overrides: Sequence[str] 
     if path is not None:
         what, text = _config_text(path)
         try:
-            loaded = yaml.safe_load(text)
+            loaded = _load_yaml(text)
         except yaml.YAMLError as e:
             raise ConfigError(f"{what} is not valid YAML: {_yaml_problem(e)}") from None
         if loaded is not None and not isinstance(loaded, Mapping):

@@ -47,6 +47,7 @@ import os
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from typing import Any
 
+import cv2
 import numpy as np
 import torch
 from torch.utils.data import IterableDataset, get_worker_info
@@ -181,6 +182,8 @@ class ThermalSynthDataset(IterableDataset):
         self._shared = torch.zeros(2 + MAX_AUTO_EPOCH_WORKERS, dtype=torch.int64).share_memory_()
         self.set_epoch(epoch, start_batch)
         self._state: WorkerState | None = None
+        _one_opencv_thread_in_forked_children()  # before a DataLoader forks its workers
+        _import_worker_modules()
 
     # ------------------------------------------------------------------ stream
 
@@ -274,6 +277,10 @@ class ThermalSynthDataset(IterableDataset):
 
     def _worker(self) -> WorkerState:
         if self._state is None or self._state.pid != os.getpid():
+            if get_worker_info() is not None and cv2.getNumThreads() != 1:
+                # A worker started fresh (spawn, forkserver); a forked one has its one thread already
+                # (_one_opencv_thread_in_forked_children), and must not be told again.
+                cv2.setNumThreads(1)
             self._state = WorkerState.from_config(self.config)
         return self._state
 
@@ -310,6 +317,52 @@ class ThermalSynthDataset(IterableDataset):
             meta.index = int(index)
             out += (meta.as_dict(),)
         return out
+
+
+def _import_worker_modules() -> None:
+    """Import here what every worker's first sample would import: anny (with
+    torch._dynamo and triton) and kornia, 2.2 s on the 2-core development
+    machine with its file cache warm (4.6 s cold). DataLoader workers forked
+    from this process then inherit them instead of importing them again at
+    every loader start (the validation's, each epoch's, the test's, the real
+    composites'): two workers' first batch of the quick config 5.0 -> 3.2 s
+    (benchmarks/worker_startup.py). pyrender and OpenGL stay out of this
+    process (a parent of forked workers must not hold a GL driver;
+    ``gl_context``); each worker imports them. Modules already imported cost
+    nothing."""
+    import anny  # noqa: F401
+    import kornia  # noqa: F401
+
+
+_FORK_HOOK_INSTALLED = False
+
+
+def _one_opencv_thread_in_forked_children() -> None:
+    """Fork this process's children with one OpenCV thread (once per process).
+
+    As torch gives each DataLoader worker one intra-op thread: OpenCV's pool
+    would start a thread per core in every worker to split blurs and warps of
+    a few hundred rows, and the workers would fight for the cores
+    (benchmarks/worker_threads.py; the pixels are the same with any count).
+    The count is set in the parent just before the fork and restored in it
+    just after: ``cv2.setNumThreads`` called in a forked child whose parent's
+    pool had run can wait forever for the parent's pool threads, which the
+    child does not have.
+    """
+    global _FORK_HOOK_INSTALLED
+    if _FORK_HOOK_INSTALLED:
+        return
+    saved: list[int] = []
+
+    def before() -> None:
+        saved.append(cv2.getNumThreads())
+        cv2.setNumThreads(1)
+
+    def after_in_parent() -> None:
+        cv2.setNumThreads(saved.pop())
+
+    os.register_at_fork(before=before, after_in_parent=after_in_parent)
+    _FORK_HOOK_INSTALLED = True
 
 
 def _validate_kinds(cfg: Config) -> None:

@@ -11,6 +11,8 @@ How pyrender is changed
 -----------------------
 * Platform: EGL unless ``PYOPENGL_PLATFORM`` is already set (PyOpenGL fixes
   its platform at first import), imported only when a context is made.
+  On Mesa's llvmpipe, rasterisation in the calling thread (``LP_NUM_THREADS``
+  0 unless set).
 * Framebuffer: single-sampled RGBA8 + 24-bit depth (pyrender's own is 4x MSAA
   with a linear resolve, which blends colours at edges); dithering off; the
   projection follows a settable GL viewport, a scissor rectangle limits
@@ -73,6 +75,13 @@ def _import_pyrender():
     other OpenGL import in the process; it is only called when a context is made.
     """
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    # Mesa's llvmpipe (EGL on a CPU) splits each draw over a thread per core by default. Our draws are
+    # person-sized windows, and the parallelism is the DataLoader's workers, one per core: the split only
+    # adds hand-offs and threads fighting the other workers for the cores (two workers alone: 1.06-1.13x
+    # the clips with 0, 1.16-1.20x with OpenCV's one thread too; benchmarks/worker_threads.py). 0
+    # rasterises in the calling thread; the pixels are the same. Mesa reads it when the first EGL display
+    # is initialised; a value the user set wins; GPU drivers ignore it.
+    os.environ.setdefault("LP_NUM_THREADS", "0")
     _load_triton_first()
     import pyrender
     from OpenGL import GL

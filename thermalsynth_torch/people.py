@@ -684,7 +684,9 @@ class BodyModel:
         for k, (_, _, model) in enumerate(checked):
             groups.setdefault(model.lod, []).append(k)
         out: list[list[BodyMesh]] = [[] for _ in checked]
-        with torch.no_grad():
+        # inference mode, not no_grad: no version counters or view tracking on the ~40 small tensor ops of
+        # a body's skinning (0.8x its time; the same vertices)
+        with torch.inference_mode():
             for members in groups.values():
                 model = checked[members[0]][2]
                 # one call per body on the fine meshes: there a batch is memory-bound and slower

@@ -490,6 +490,30 @@ def progress(total: int, desc: str, main: bool, initial: int = 0):
                 disable=not main, leave=False, file=sys.stderr, mininterval=1.0)
 
 
+EARLIER_RUN_FILES = ("log.jsonl", "best.pt", "last.pt", "test_metrics.json")
+EARLIER_RUN_DIRS = ("tb", "eval")
+"""What a training run leaves in ``train.out_dir`` besides ``config.yaml``
+(``tb``: TensorBoard scalars; ``eval``: ``evaluate.py``'s default output for
+these checkpoints)."""
+
+
+def clear_earlier_run(out_dir: Path) -> list[str]:
+    """Remove an earlier run's outputs from ``out_dir`` before a fresh run (not
+    ``--resume``) writes there; returns what was removed. Kept, the new run's
+    ``log.jsonl`` would continue the earlier one's, and its ``best.pt``, test
+    metrics and evaluations would stand beside the new model as if they were its."""
+    gone = []
+    for n in EARLIER_RUN_FILES:
+        if (out_dir / n).is_file():
+            (out_dir / n).unlink()
+            gone.append(n)
+    for n in EARLIER_RUN_DIRS:
+        if (out_dir / n).is_dir():
+            shutil.rmtree(out_dir / n)
+            gone.append(f"{n}/")
+    return gone
+
+
 class RunLog:
     """``log.jsonl`` lines, TensorBoard scalars (when it imports) and console
     lines; everything is a no-op off rank 0."""
@@ -589,6 +613,11 @@ class Trainer:
         self.run_steps = 0  # steps done by this process (for --stop-after-steps)
         self.signal = 0  # a stop signal received during the epoch (single process)
         self._sums = torch.zeros(3, dtype=torch.float64, device=d.device)  # loss sum, correct, samples
+        if resume is None and d.main:
+            gone = clear_earlier_run(self.out)
+            if gone:
+                print(f"{self.out}: a fresh run: the earlier run's {', '.join(gone)} removed (--resume continues "
+                      "a run)", flush=True)
         self.log = RunLog(self.out, d.main)
         self.debug: dict | None = {"rank": d.rank, "world": d.world, "train": []} \
             if os.environ.get(DEBUG_ENV) else None
@@ -694,7 +723,8 @@ class Trainer:
 
     def _run(self) -> int:
         d, tc = self.d, self.tc
-        replays = (f"{tc.replays_per_fresh} replayed steps after each (passes: auto, replays_per_fresh)"
+        replays = (f"{tc.replays_per_fresh} replayed steps after each but the epoch's last (passes: auto, "
+                   f"replays_per_fresh: {tc.replays_per_fresh * max(self.steps - 1, 0)} replayed an epoch)"
                    if tc.replays_per_fresh is not None else
                    f"replayed steps while the generator works (passes: auto, at most {tc.max_passes} steps per "
                    f"fresh one)")

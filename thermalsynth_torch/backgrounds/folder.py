@@ -43,7 +43,8 @@ def image_sequences(root: str | os.PathLike, n_frames: int) -> list[tuple[Path, 
     """
     root = Path(root)
     if not root.is_dir():
-        raise FileNotFoundError(f"{root}: no such folder (expected a folder of images)")
+        what = "a file, not a folder" if root.exists() else "no such folder"
+        raise FileNotFoundError(f"{root}: {what} (expected a folder of images)")
     if n_frames < 1:
         raise ValueError(f"n_frames must be >= 1, got {n_frames}")
     sequences = []
