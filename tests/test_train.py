@@ -451,3 +451,64 @@ def test_a_still_too_bright_for_the_contrast_rule_skips_the_real_scoring(tmp_pat
                                  d=types.SimpleNamespace(device="cpu"))
     assert Trainer.real_background_test(fake, str(tmp_path)) is None
     assert len(said) == 1 and "min_visible_contrast" in said[0] and "skipped" in said[0]
+
+
+class _FixedLogits(torch.nn.Module):
+    """Returns the logits of the clip index held in each clip's first pixel."""
+
+    def __init__(self, logits: torch.Tensor) -> None:
+        super().__init__()
+        self.logits = logits
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.logits[(x[:, 0, 0, 0] * 255).round().long()]
+
+
+class _Clips:
+    """The duck type trainer.evaluate reads: clips whose first pixel is their index."""
+
+    def __init__(self, labels: list[int]) -> None:
+        self.num_samples, self.batch_size = len(labels), 4
+        self.x = torch.zeros(len(labels), 3, 8, 8, dtype=torch.uint8)
+        self.x[:, 0, 0, 0] = torch.arange(len(labels), dtype=torch.uint8)
+        self.y = torch.tensor(labels)
+
+    def batches(self):
+        yield self.x, self.y, torch.arange(self.num_samples)
+
+
+def test_evaluate_decides_at_the_eval_threshold_like_evaluate_py():
+    from thermalsynth_torch import trainer as T_trainer
+    from thermalsynth_torch.distributed import Dist
+    from thermalsynth_torch.metrics import confusion_matrix, predict
+
+    # fall probabilities 0.1, 0.3, 0.5, 0.7, 0.9 (logits [0, log(p / (1 - p))]), labels by hand
+    p = torch.tensor([0.1, 0.3, 0.5, 0.7, 0.9], dtype=torch.float64)
+    logits = torch.stack([torch.zeros(5, dtype=torch.float64), torch.log(p / (1 - p))], 1).float()
+    labels = [0, 1, 1, 0, 1]
+    d = Dist(0, 1, 0, torch.device("cpu"))
+    for thr, want in [(0.25, [[1, 1], [0, 3]]), (0.6, [[1, 1], [2, 1]]), (0.95, [[2, 0], [3, 0]])]:
+        m = T_trainer.evaluate(_FixedLogits(logits), _Clips(labels), d, amp=False, channels_last=False,
+                               threshold=thr)
+        assert m.confusion == want, thr
+        # the same decisions as evaluate.py's rule (metrics.predict over the softmax fall probability)
+        assert m.confusion == confusion_matrix(labels, predict(p.numpy(), thr)).tolist()
+    # 0.5 itself: a tie at exactly 0.5 is a fall (>=), where argmax would have said no fall
+    m = T_trainer.evaluate(_FixedLogits(logits), _Clips(labels), d, amp=False, channels_last=False)
+    assert m.confusion == [[1, 1], [1, 2]]
+
+
+@pytest.mark.parametrize("script,usage", [("thermalsynth-train", "usage: thermalsynth-train"),
+                                          ("thermalsynth-evaluate", "usage: thermalsynth-evaluate"),
+                                          ("thermalsynth-preview", "usage: thermalsynth-preview")])
+def test_console_scripts_name_themselves(tmp_path, script, usage):
+    # the installed console scripts (pip install of this project) print their own names, not train.py's
+    exe = Path(sys.executable).parent / script
+    if not exe.is_file():
+        pytest.skip(f"{script} is not installed beside {sys.executable}")
+    r = subprocess.run([str(exe), "--help"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith(usage), r.stdout[:200]
+    if script == "thermalsynth-train":
+        r = subprocess.run([str(exe), "train.lr=-1"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2 and r.stderr.strip().splitlines()[-1].startswith("thermalsynth-train: error:")

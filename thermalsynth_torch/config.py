@@ -450,7 +450,9 @@ class TrainConfig:
 class EvalConfig:
     """Evaluation on real footage (paper 4.1-4.2)."""
 
-    threshold: float = _f(0.5, ge=0.0, le=1.0, doc="fall probability above which a clip is a fall")
+    threshold: float = _f(0.5, ge=0.0, le=1.0,
+                          doc="fall probability at or above which a clip is a fall, in [0, 1]: evaluate.py, the "
+                              "real-background report, and a training run's own validation and test split")
     target_sensitivity: float | None = _f(None, gt=0.0, le=1.0,
                                           doc="pick the threshold reaching this sensitivity on val")
     stride: int = _f(1, ge=1, doc="frames between three-frame stacks of a sequence")

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import datetime
 import os
+import sys
 from collections.abc import Callable
 from typing import Any, TypeVar
 
@@ -23,6 +24,14 @@ R = TypeVar("R")
 class SetupError(Exception):
     """An input that cannot work, found before the work starts; the message is
     one line naming the config key, flag or file (the commands exit with 2)."""
+
+
+def program_name(script: str, console: str) -> str:
+    """The name a command was started by, for its usage and error lines:
+    ``console`` (an installed console script, e.g. ``thermalsynth-train``)
+    when ``sys.argv[0]`` is that script, else ``script`` (``train.py``;
+    ``python -m thermalsynth_torch.train`` and a call from Python too)."""
+    return console if os.path.basename(sys.argv[0] or "") in (console, f"{console}.exe") else script
 
 
 def one_line(e: BaseException | str) -> str:

@@ -58,7 +58,7 @@ import torch
 from .alarms import AlarmRule, SequenceDecisions, parse_alarm_rule, score_alarms
 from .checkpoint import LoadedCheckpoint, load_detector
 from .config import Config, ConfigError
-from .distributed import SetupError
+from .distributed import SetupError, program_name
 from .metrics import CM_LAYOUT, CM_ROWS, binary_metrics, nan_to_none, percent, threshold_for_sensitivity
 from .realdata import CHANNEL_ORDERS, DataError, FrameGeometry, Sample, open_folder
 
@@ -501,7 +501,7 @@ def _write_json(path: Path, obj: Any) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="evaluate.py",
+        prog=program_name("evaluate.py", "thermalsynth-evaluate"),
         description="Evaluate a fall detector on real footage (classes or sequences folders) and on the "
                     "synthetic test split; writes metrics JSON, confusion-matrix PNGs and the paper's "
                     "Tables 2 and 3.")
@@ -709,7 +709,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return run(args)
     except (EvalError, DataError, ConfigError, SetupError) as e:
-        print(f"evaluate.py: error: {_one_line(e)}", file=sys.stderr)
+        print(f"{program_name('evaluate.py', 'thermalsynth-evaluate')}: error: {_one_line(e)}", file=sys.stderr)
         return 2
 
 

@@ -26,6 +26,7 @@ import numpy as np
 
 from .config import ConfigError, load_config
 from .demo import pad_tile
+from .distributed import program_name
 
 if TYPE_CHECKING:  # the sample pipeline loads the renderer: imported when rendering, not for --help
     from .sample import SampleMeta
@@ -80,7 +81,7 @@ def _gif(path: Path, full: np.ndarray, warped: np.ndarray, polygon, duration_ms:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m thermalsynth_torch.preview", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog=program_name("python -m thermalsynth_torch.preview", "thermalsynth-preview"), description=__doc__.splitlines()[0])
     ap.add_argument("--config", help="shipped config name (quick, paper_alexnet, ...) or YAML file "
                                      "(default: the built-in defaults)")
     ap.add_argument("--out", required=True, help="output folder")

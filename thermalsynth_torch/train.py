@@ -30,7 +30,7 @@ import yaml  # noqa: E402
 
 from .checkpoint import atomic_write_text, config_with_overrides, read_resumable  # noqa: E402
 from .config import Config, ConfigError, load_config  # noqa: E402
-from .distributed import Dist, SetupError, agree, cleanup, one_line, setup_distributed  # noqa: E402
+from .distributed import Dist, SetupError, agree, cleanup, one_line, program_name, setup_distributed  # noqa: E402
 from .models import canonical_model_name  # noqa: E402
 from .trainer import EXIT_BAD_INPUT, EXIT_INTERRUPTED, Trainer, prepare_run  # noqa: E402
 
@@ -44,7 +44,7 @@ RESUME_FIXED_KEYS = ("seed", "train.batch_size", "dataset.epoch_size", "train.mo
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
-        prog="train.py", description="Train a fall detector on streamed synthetic thermal clips.",
+        prog=program_name("train.py", "thermalsynth-train"), description="Train a fall detector on streamed synthetic thermal clips.",
         epilog="Overrides are section.key=value (YAML values), e.g. train.epochs=5 train.model=resnet18. "
                "Multi-GPU / multi-process: torchrun --nproc_per_node N train.py ...")
     p.add_argument("--config", help="YAML config (default: the built-in defaults; with --resume: the "
@@ -131,7 +131,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         trainer = Trainer(cfg, d, model, resume=ck, stop_after_steps=args.stop_after_steps,
                           resume_path=args.resume)
     except (SetupError, ConfigError) as e:
-        print(f"train.py: error: {one_line(e)}", file=sys.stderr)
+        print(f"{program_name('train.py', 'thermalsynth-train')}: error: {one_line(e)}", file=sys.stderr)
         cleanup(d)
         return EXIT_BAD_INPUT
     # Everything that can be checked before training is: now show what runs.

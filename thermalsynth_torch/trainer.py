@@ -438,8 +438,14 @@ class EvalSet:
 
 @torch.no_grad()
 def evaluate(model: nn.Module, data: EvalSet, d: Dist, amp: bool, channels_last: bool,
-             desc: str = "val") -> Metrics:
-    """Loss and confusion matrix of ``model`` on ``data``, summed over ranks."""
+             desc: str = "val", threshold: float = 0.5) -> Metrics:
+    """Loss and confusion matrix of ``model`` on ``data``, summed over ranks.
+
+    A two-class model predicts a fall where ``softmax(logits)[:, 1] >=
+    threshold`` (in [0, 1]; config ``eval.threshold``), the rule of
+    ``evaluate.py`` and of the real-background report, so that the numbers
+    a run prints at its end and those ``evaluate.py`` gives for its
+    checkpoint are the same decisions; a model of more classes, the argmax."""
     was_training = model.training
     model.eval()
     k = model.num_classes if isinstance(model, FallDetector) else 2
@@ -453,7 +459,8 @@ def evaluate(model: nn.Module, data: EvalSet, d: Dist, amp: bool, channels_last:
             with autocast(d.device, amp):
                 logits = model(x)
             loss_sum += nn.functional.cross_entropy(logits.float(), y, reduction="sum").item()
-            cm += torch.bincount(y.cpu() * k + logits.argmax(1).cpu(), minlength=k * k).view(k, k)
+            pred = (torch.softmax(logits.float(), dim=1)[:, 1] >= threshold).long() if k == 2 else logits.argmax(1)
+            cm += torch.bincount(y.cpu() * k + pred.cpu(), minlength=k * k).view(k, k)
         bar.update(len(xb) * d.world)
     bar.close()
     model.train(was_training)
@@ -1025,7 +1032,8 @@ class Trainer:
         """Validate, keep the best model, write last.pt and the epoch's log line."""
         d, pos = self.d, self.pos
         t0 = time.perf_counter()
-        m = evaluate(self.model, self.val, d, self.amp, self.tc.channels_last, desc=f"val {pos.epoch}")
+        m = evaluate(self.model, self.val, d, self.amp, self.tc.channels_last, desc=f"val {pos.epoch}",
+                     threshold=self.cfg.eval.threshold)
         val_s = time.perf_counter() - t0
         # Train figures summed over ranks.
         sums = d.sum(torch.tensor([pos.loss_sum, pos.correct, pos.seen], dtype=torch.float64))
@@ -1078,9 +1086,12 @@ class Trainer:
                "best_val_acc": ck["best_val_acc"], "confusion_matrix_layout": CM_LAYOUT}
         if tc.test_size:
             data = EvalSet(self.cfg, "test", tc.test_size, d, self.cfg.eval.batch_size, keep=False)
-            m = evaluate(self.model, data, d, self.amp, tc.channels_last, desc="test")
+            m = evaluate(self.model, data, d, self.amp, tc.channels_last, desc="test",
+                         threshold=self.cfg.eval.threshold)
             out["metrics"] = m.as_dict()
-            self.log.say(f"test ({m.count} samples, {tc.test_checkpoint} model, of epoch {epoch}): "
+            out["threshold"] = self.cfg.eval.threshold
+            self.log.say(f"test ({m.count} samples, {tc.test_checkpoint} model, of epoch {epoch}, threshold "
+                         f"{self.cfg.eval.threshold:g}): "
                          f"accuracy {m.accuracy:.4f}, "
                          f"sensitivity {m.recall(1):.4f}, specificity {m.recall(0):.4f}, "
                          f"confusion {m.confusion}")
