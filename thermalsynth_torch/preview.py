@@ -81,7 +81,8 @@ def _gif(path: Path, full: np.ndarray, warped: np.ndarray, polygon, duration_ms:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=program_name("python -m thermalsynth_torch.preview", "thermalsynth-preview"), description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog=program_name("python -m thermalsynth_torch.preview", "thermalsynth-preview"),
+                                 description=__doc__.splitlines()[0])
     ap.add_argument("--config", help="shipped config name (quick, paper_alexnet, ...) or YAML file "
                                      "(default: the built-in defaults)")
     ap.add_argument("--out", required=True, help="output folder")

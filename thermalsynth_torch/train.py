@@ -44,7 +44,8 @@ RESUME_FIXED_KEYS = ("seed", "train.batch_size", "dataset.epoch_size", "train.mo
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
-        prog=program_name("train.py", "thermalsynth-train"), description="Train a fall detector on streamed synthetic thermal clips.",
+        prog=program_name("train.py", "thermalsynth-train"),
+        description="Train a fall detector on streamed synthetic thermal clips.",
         epilog="Overrides are section.key=value (YAML values), e.g. train.epochs=5 train.model=resnet18. "
                "Multi-GPU / multi-process: torchrun --nproc_per_node N train.py ...")
     p.add_argument("--config", help="YAML config (default: the built-in defaults; with --resume: the "
