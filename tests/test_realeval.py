@@ -230,6 +230,15 @@ def test_end_of_training_without_the_folder_warns_once_and_finishes(tmp_path, ca
     assert "real_backgrounds" not in test and "metrics" not in test  # test_size 0: neither part ran
 
 
+def test_a_missing_relative_real_folder_says_where_it_was_looked_for(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert T.main(tiny_run(tmp_path / "run", "eval.real_backgrounds=no_ltd_here", "train.test_size=0")) == 0
+    lines = capsys.readouterr().out.splitlines()
+    want = (f"eval.real_backgrounds: no_ltd_here does not exist (a relative path is read from the folder the run "
+            f"started in, {tmp_path}); real-background evaluation skipped")
+    assert want in lines
+
+
 def test_config_keys_are_validated():
     with pytest.raises(Exception, match="eval.real_samples"):
         load_config(None, ["eval.real_samples=0"])

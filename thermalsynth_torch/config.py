@@ -459,7 +459,8 @@ class EvalConfig:
     batch_size: int = _f(64, ge=1, doc="clips per forward pass")
     real_backgrounds: str | None = _f(None, doc="folder of real stills: after training, score the test split "
                                                 "composited onto them, still and shaken "
-                                                "(thermalsynth_torch.realeval); null: skip")
+                                                "(thermalsynth_torch.realeval); a relative path is read from the "
+                                                "folder the run starts in; null: skip")
     real_samples: int = _f(1000, ge=1, doc="test-split samples per real-background condition")
 
 

@@ -1110,7 +1110,9 @@ class Trainer:
         from .sample import FallNotVisibleError
 
         if not Path(folder).is_dir():
-            self.log.say(f"eval.real_backgrounds: {folder} does not exist; real-background evaluation skipped")
+            where = ("" if Path(folder).is_absolute() else
+                     f" (a relative path is read from the folder the run started in, {Path.cwd()})")
+            self.log.say(f"eval.real_backgrounds: {folder} does not exist{where}; real-background evaluation skipped")
             return None
         try:
             rep = evaluate_real_backgrounds(self.model, self.cfg, folder, self.cfg.eval.real_samples,
