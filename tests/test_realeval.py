@@ -255,3 +255,41 @@ def test_the_four_shared_ltd_frames_are_four_backgrounds():
     assert len(stems) == 4 and set(rep["backgrounds"]) <= set(stems)
     for res in rep["conditions"].values():
         assert sum(r["n"] for r in res["per_background"].values()) == 16
+
+
+@pytest.mark.parametrize("workers", [0, 2])
+def test_one_render_for_both_conditions_gives_each_conditions_clips_to_the_bit(by_hand, workers):
+    # each sample rendered once and warped still and shaken (realeval._MetaStream with also=...) must give the
+    # clips of one dataset per condition, sample by sample (the fixture's); and the scores of score_clips
+    from thermalsynth_torch.realeval import meta_loader, score_clips, score_conditions
+
+    cfgs = {c: condition_config(base_config(), by_hand["folder"], c) for c in CONDITIONS}
+    names = list(CONDITIONS)
+    seen = 0
+    for x, y, i, k, b, ph, _ in meta_loader(cfgs[names[0]], "test", N, 8, workers,
+                                            also=[cfgs[c] for c in names[1:]]):
+        assert x.shape[1] == len(names)
+        for row, idx in enumerate(i.tolist()):
+            for j, c in enumerate(names):
+                clip, label, kind, bg, phase, _ = by_hand["clips"][c][idx]
+                assert np.array_equal(x[row, j].numpy(), clip), (c, idx)
+                assert (int(y[row]), k[row], b[row], ph[row]) == (label, kind, bg, phase)
+            seen += 1
+    assert seen == N
+    assert not np.array_equal(by_hand["clips"]["still"][0][0], by_hand["clips"]["shaken"][0][0])  # they differ
+    model = build_model(RULE, 2, 3)
+    model.backbone.threshold.fill_(by_hand["threshold"])
+    joint = score_conditions(model, cfgs, N, 8, workers, torch.device("cpu"))
+    for c in names:
+        alone = score_clips(model, cfgs[c], N, 8, workers, torch.device("cpu"))
+        assert np.array_equal(joint[c].scores, alone.scores) and np.array_equal(joint[c].index, alone.index)
+        assert (joint[c].kinds, joint[c].phases, joint[c].negatives) == (alone.kinds, alone.phases, alone.negatives)
+
+
+def test_conditions_that_differ_beyond_the_sensor_are_refused(by_hand):
+    from thermalsynth_torch.realeval import meta_loader
+
+    still = condition_config(base_config(), by_hand["folder"], "still")
+    other = condition_config(load_config(None, ["motion.empty_ratio=0.9"]), by_hand["folder"], "shaken")
+    with pytest.raises(ValueError, match="sensor section only"):
+        meta_loader(still, "test", 4, 4, 0, also=[other])

@@ -42,7 +42,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import os
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -50,12 +50,14 @@ import torch
 from torch.utils.data import DataLoader, get_worker_info
 
 from .backgrounds import check_source
+from .blocks import run_in_order
 from .config import Config, ConfigError, config_from_dict
-from .dataset import ThermalSynthDataset
+from .dataset import SPLITS, ThermalSynthDataset
 from .distractors import KINDS as DISTRACTOR_KINDS
-from .evaluate import score_batches
+from .evaluate import Scores, score_batches
 from .metrics import binary_metrics, confusion_matrix, metrics_from_confusion, nan_to_none, percent, predict
 from .motion import FALL_PHASES
+from .sample import render_sample_steps, sensor_clip
 from .trainer import torch_threads
 
 SHAKE: dict[str, Any] = {
@@ -109,13 +111,46 @@ class _MetaStream(ThermalSynthDataset):
     """The split's first ``num_samples`` samples as ``(clip, label, index,
     kind, background_id, phase, negatives)``: the meta fields the breakdowns
     need (the whole meta holds full-frame masks, too much to send from the
-    workers); ``negatives`` is :func:`hard_negatives` of the meta."""
+    workers); ``negatives`` is :func:`hard_negatives` of the meta.
+
+    With ``also`` (configs that differ from this one in their ``sensor``
+    section only, :func:`condition_config`) ``clip`` is (1 + len(also), T,
+    H, W): this config's clip, then each of theirs, made from the same
+    composite (:func:`~thermalsynth_torch.sample.sensor_clip`): each sample
+    is rendered once for every condition, the clips the same to the bit as
+    one stream per condition."""
+
+    def __init__(self, cfg: Config, *, also: Sequence[Config] = (), **kwargs: Any) -> None:
+        for other in also:
+            if {**other.to_dict(), "sensor": None} != {**cfg.to_dict(), "sensor": None}:
+                raise ValueError("_MetaStream: the other conditions may differ in their sensor section only")
+        super().__init__(cfg, **kwargs)
+        self.also = tuple(also)
 
     def __iter__(self) -> Iterator[tuple]:
         info = get_worker_info()
         wid, nw = (info.id, info.num_workers) if info is not None else (0, 1)
-        for i, (clip, label, meta) in self.generate(self.indices(wid, nw)):
-            yield clip, label, i, meta["kind"], meta["background_id"], meta["phase"], hard_negatives(meta)
+        if not self.also:
+            for i, (clip, label, meta) in self.generate(self.indices(wid, nw)):
+                yield clip, label, i, meta["kind"], meta["background_id"], meta["phase"], hard_negatives(meta)
+            return
+        st = self._worker()
+
+        def steps(i: int):
+            clip, label, meta, comp = yield from render_sample_steps(
+                self.config, st, np.random.default_rng(self.sample_seed(i)), seed=i, keep_full=True,
+                split_id=SPLITS[self.split], scene_map=self._scene_map)
+            others = [sensor_clip(comp, st, c, meta.sensor_seed) for c in self.also]
+            _, label_t, m = self._finish(i, clip, label, meta)
+            for c, x in zip(self.also, others, strict=True):
+                if not np.isfinite(x).all():
+                    raise RuntimeError(f"sample {i} of split {self.split!r} holds NaN or Inf under the sensor "
+                                       f"section {c.sensor}; please report it with the config")
+            return i, (torch.from_numpy(np.stack([clip, *others])), label_t, m)
+
+        for i, (clips, label, meta) in run_in_order(st.body, (steps(i) for i in self.indices(wid, nw)),
+                                                    self.config.dataset.generation_batch):
+            yield clips, label, i, meta["kind"], meta["background_id"], meta["phase"], hard_negatives(meta)
 
 
 HARD_NEGATIVES = (*DISTRACTOR_KINDS, "bystanders")
@@ -152,13 +187,28 @@ class ClipScores:
     negatives: list[str]  # hard_negatives() of each clip
 
 
-def meta_loader(cfg: Config, split: str, n: int, batch_size: int, workers: int) -> DataLoader:
+def meta_loader(cfg: Config, split: str, n: int, batch_size: int, workers: int,
+                also: Sequence[Config] = ()) -> DataLoader:
     """The first ``n`` samples of ``split`` under ``cfg`` as batches ``(x, y,
     index, kind, background_id, phase, negatives)`` from ``workers`` worker processes
-    (one torch thread each; blocks of ``batch_size`` samples)."""
-    ds = _MetaStream(cfg, split=split, num_samples=n, return_meta=True, block=batch_size, rank=0, world=1)
+    (one torch thread each; blocks of ``batch_size`` samples); with ``also``
+    (configs differing in ``sensor`` only) ``x`` is (B, 1 + len(also), T, H, W),
+    every condition's clips of the same samples (:class:`_MetaStream`)."""
+    ds = _MetaStream(cfg, also=also, split=split, num_samples=n, return_meta=True, block=batch_size, rank=0,
+                     world=1)
     return DataLoader(ds, batch_size=batch_size, num_workers=workers, worker_init_fn=_one_thread,
                       multiprocessing_context="fork" if workers > 0 else None)
+
+
+def _rendered(loader: DataLoader, workers: int) -> Iterator[tuple]:
+    """The loader's batches; without workers each is rendered here on one torch thread."""
+    it = iter(loader)
+    while True:
+        with torch_threads(1) if workers == 0 else contextlib.nullcontext():
+            batch = next(it, None)
+        if batch is None:
+            return
+        yield batch
 
 
 def score_clips(model: torch.nn.Module, cfg: Config, n: int, batch_size: int, workers: int,
@@ -167,18 +217,32 @@ def score_clips(model: torch.nn.Module, cfg: Config, n: int, batch_size: int, wo
     (:func:`~thermalsynth_torch.evaluate.score_batches`), rendered by a
     DataLoader with ``workers`` workers (one torch thread each; blocks of
     ``batch_size`` samples), in index order."""
-    loader = meta_loader(cfg, "test", n, batch_size, workers)
+    return scores_of_batches(model, _rendered(meta_loader(cfg, "test", n, batch_size, workers), workers), device)
 
-    def batches() -> Iterator[tuple]:
-        it = iter(loader)
-        while True:
-            with torch_threads(1) if workers == 0 else contextlib.nullcontext():
-                batch = next(it, None)  # rendered here without workers
-            if batch is None:
-                return
-            yield batch
 
-    return scores_of_batches(model, batches(), device)
+def score_conditions(model: torch.nn.Module, cfgs: Mapping[str, Config], n: int, batch_size: int, workers: int,
+                     device: torch.device) -> dict[str, ClipScores]:
+    """:func:`score_clips` of every config of ``cfgs`` (they may differ in
+    their ``sensor`` section only), each sample rendered once for all of
+    them (:class:`_MetaStream`): the same scores as one :func:`score_clips`
+    per config, in about 1 / len(cfgs) of the rendering time."""
+    names, first = list(cfgs), next(iter(cfgs.values()))
+    loader = meta_loader(first, "test", n, batch_size, workers, also=[cfgs[c] for c in names[1:]])
+    meta: dict[int, tuple[str, str, str, str]] = {}
+    parts: dict[str, list[Scores]] = {c: [] for c in names}
+    was_training = model.training
+    model.eval()
+    try:
+        for x, y, i, k, b, ph, neg in _rendered(loader, workers):
+            meta.update(zip(i.tolist(), zip(k, b, ph, neg, strict=True), strict=True))
+            ids = [str(v) for v in i.tolist()]
+            for j, c in enumerate(names):  # the batches of one score_clips per condition, one by one
+                parts[c].append(score_batches(model, [(x[:, j], y.tolist(), ids)], device))
+    finally:
+        model.train(was_training)
+    return {c: _in_index_order(Scores(np.concatenate([p.scores for p in parts[c]]),
+                                      np.concatenate([p.labels for p in parts[c]]),
+                                      [v for p in parts[c] for v in p.idents]), meta) for c in names}
 
 
 def scores_of_batches(model: torch.nn.Module, batches: Iterable[tuple], device: torch.device) -> ClipScores:
@@ -197,6 +261,10 @@ def scores_of_batches(model: torch.nn.Module, batches: Iterable[tuple], device: 
         sc = score_batches(model, model_batches(), device)
     finally:
         model.train(was_training)
+    return _in_index_order(sc, meta)
+
+
+def _in_index_order(sc: Scores, meta: Mapping[int, tuple[str, str, str, str]]) -> ClipScores:
     index = np.asarray([int(v) for v in sc.idents], np.int64)
     order = np.argsort(index, kind="stable")
     return ClipScores(index[order], sc.labels[order], sc.scores[order],
@@ -275,9 +343,8 @@ def evaluate_real_backgrounds(model: torch.nn.Module, cfg: Config, folder: str |
     cfgs = {c: condition_config(cfg, folder, c) for c in CONDITIONS}
     bs = cfg.eval.batch_size if batch_size is None else batch_size
     dev = torch.device(device)
-    conditions = {}
-    for c, ccfg in cfgs.items():
-        conditions[c] = condition_report(score_clips(model, ccfg, n, bs, workers, dev), threshold)
+    scores = score_conditions(model, cfgs, n, bs, workers, dev)  # each clip rendered once, warped still and shaken
+    conditions = {c: condition_report(scores[c], threshold) for c in cfgs}
     return {"folder": os.fspath(folder), "split": "test", "n_samples": n, "threshold": float(threshold),
             "backgrounds": sorted(conditions["still"]["per_background"]),
             "shake": {"sensor": SHAKE, "note": SHAKE_NOTE}, "conditions": conditions}
@@ -329,4 +396,5 @@ def report_table(rep: Mapping[str, Any]) -> str:
 
 
 __all__ = ["CONDITIONS", "HARD_NEGATIVES", "SHAKE", "SHAKE_NOTE", "ClipScores", "RealEvalError", "condition_config",
-           "condition_report", "evaluate_real_backgrounds", "hard_negatives", "report_table", "score_clips"]
+           "condition_report", "evaluate_real_backgrounds", "hard_negatives", "report_table", "score_clips",
+           "score_conditions"]

@@ -716,6 +716,20 @@ def warp_clip(comp: np.ndarray, st: WorkerState, cfg: Config, sensor: SensorPara
     return (np.clip(crops, 0.0, 255.0) * np.float32(1.0 / 255.0)).astype(np.float32, copy=False)
 
 
+def sensor_clip(comp: np.ndarray, st: WorkerState, cfg: Config, sensor_seed: int) -> np.ndarray:
+    """The sample under ``cfg``'s ``sensor`` section from its composite frames:
+    ``comp`` (T, H, W) 8-bit levels, the full composite before the warp (what
+    :func:`render_sample` returns with ``keep_full``), ``sensor_seed`` that
+    sample's :attr:`SampleMeta.sensor_seed`. Nothing before the sensor
+    reads ``cfg.sensor``, so a sample made under one sensor section gives,
+    to the bit, the clip of the same sample under another: the real-background
+    evaluation renders each clip once and warps it still and shaken
+    (:mod:`~thermalsynth_torch.realeval`). float32 (T, height, width) in [0, 1]."""
+    sensor = (SensorParams.sample(np.random.default_rng(sensor_seed), cfg.sensor, comp.shape[0])
+              if cfg.sensor.enabled else None)
+    return warp_clip(comp, st, cfg, sensor)
+
+
 FALL_EVENTS = ("t_onset", "t_leave_quay", "t_cross_edge", "t_water_contact", "t_com_entry")
 """The events of a fall motion (``MotionClip.events``), the fixed keys of :attr:`SampleMeta.events`."""
 
@@ -748,7 +762,11 @@ class SampleMeta:
     ``splash``, ``after_entry``; ``""`` for every other kind); ``fall_map``
     bool (H_out, W_out), the falling person's pixels in the warped crop in
     any frame, all False without a fall (:func:`~thermalsynth_torch.fall_map.fall_map`;
-    without the camera shake's shift of at most a few pixels). The dataset sets ``seed`` (the
+    without the camera shake's shift of at most a few pixels); ``sensor_seed``
+    the seed of the sensor's own generator, drawn whether the sensor is on or
+    not: ``SensorParams.sample(np.random.default_rng(sensor_seed), sensor_cfg, T)``
+    gives the draws any ``sensor`` section would have made for this clip
+    (:func:`sensor_clip`; not in :meth:`as_dict`). The dataset sets ``seed`` (the
     generator's entropy ``[seed, split_id, index]``) and ``index``.
     """
 
@@ -777,6 +795,7 @@ class SampleMeta:
     fall_map: np.ndarray | None = None
     scene_map: np.ndarray | None = None
     weather: dict[str, float] = dataclasses.field(default_factory=dict)
+    sensor_seed: int | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """The fields as a dict that ``torch.utils.data.default_collate`` batches.
@@ -1082,7 +1101,7 @@ def render_sample_steps(cfg: Config, st: WorkerState, rng: np.random.Generator, 
     meta = SampleMeta(label=label, kind="empty" if person is None else person.kind, background_id=bg.clip_id,
                       mask=mask, tries=tries, visible_px=visible_px, timings_ms=timer.ms, person_geometry=geom,
                       visible_contrast=contrast,
-                      sensor=sensor, mannequin=mannequin,
+                      sensor=sensor, sensor_seed=sensor_seed, mannequin=mannequin,
                       air_c=math.nan if cond is None else cond.air_c,
                       water_c=math.nan if cond is None else cond.water_c,
                       fall_map=fall_map(inside, label, cfg.warp.height, cfg.warp.width))
