@@ -10,7 +10,9 @@ one.
 
 How. Every image of a folder is one background clip, the still repeated
 ``clip.n_frames`` times (``background.source: stills``). The first ``N``
-samples of split ``test`` are rendered twice, same indices, same people:
+samples of split ``test`` are scored in two conditions, same indices, same
+people (each sample rendered once, its composite warped in both:
+:func:`score_conditions`):
 
 - ``still``: ``sensor.enabled=false``; the background frames are identical
   (only the person moves);
