@@ -83,7 +83,8 @@ def test_preview_takes_shipped_config_names(tmp_path):
     r = preview("--config", "quik", "--out", "unused")
     names = ", ".join(sorted(p.stem for p in (REPO / "configs").glob("*.yaml")))
     assert r.returncode == 2
-    assert r.stderr.strip().splitlines() == [f"error: config 'quik' is not a shipped config; shipped configs: {names}"]
+    assert r.stderr.strip().splitlines() == [f"python -m thermalsynth_torch.preview: error: config 'quik' is not a "
+                                             f"shipped config; shipped configs: {names}"]
     r = preview("--config", "quick", "--out", "pv", "-n", "2", "--start", "1")
     assert r.returncode == 0, r.stderr
     summary = json.loads((tmp_path / "pv" / "preview.json").read_text())

@@ -418,6 +418,26 @@ def test_resume_refuses_a_changed_batch_size(tmp_path, capsys):
     assert "resume from last.pt" in capsys.readouterr().err
 
 
+def test_resume_refuses_a_changed_eval_threshold(tmp_path, capsys):
+    # the threshold decides the validation accuracy that picks best.pt: a resumed run must keep it
+    ck = tmp_path / "last.pt"
+    torch.save(checkpoint_dict("last", tiny_net(2, 3), TINY_NET, 2, 3, load_config()), ck)
+    assert T.main(["--resume", str(ck), "eval.threshold=0.3"]) == 2
+    assert "eval.threshold" in capsys.readouterr().err
+
+
+def test_a_run_validates_and_tests_at_the_eval_threshold(tmp_path):
+    # eval.threshold 0: every clip at or above it, so the run's validation and test split call every clip a fall
+    out = tmp_path / "run"
+    assert T.main(tiny(out, "eval.threshold=0.0", "train.epochs=1", "train.test_size=16")) == 0
+    log = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    epochs = [r for r in log if "val_acc" in r]
+    assert epochs and all(r["val_sensitivity"] == 1.0 and r["val_specificity"] == 0.0 for r in epochs), epochs
+    test = json.loads((out / "test_metrics.json").read_text())
+    m = test["metrics"]
+    assert test["threshold"] == 0.0 and m["tn"] == 0 and m["fn"] == 0 and m["tp"] + m["fp"] == 16, m
+
+
 def test_resume_sees_the_moved_small_cnn_as_the_same_model(tmp_path):
     # A checkpoint of configs/quick.yaml from before small_cnn moved to models.py names the old path.
     old = load_config(REPO / "configs" / "quick.yaml", ["train.model=thermalsynth_torch.train:small_cnn"])

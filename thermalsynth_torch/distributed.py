@@ -31,7 +31,8 @@ def program_name(script: str, console: str) -> str:
     ``console`` (an installed console script, e.g. ``thermalsynth-train``)
     when ``sys.argv[0]`` is that script, else ``script`` (``train.py``;
     ``python -m thermalsynth_torch.train`` and a call from Python too)."""
-    return console if os.path.basename(sys.argv[0] or "") in (console, f"{console}.exe") else script
+    started = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else ""
+    return console if started == console else script
 
 
 def one_line(e: BaseException | str) -> str:

@@ -36,7 +36,8 @@ threshold whose sensitivity on the validation set is >= S
 unchanged to every test dataset; else config ``eval.threshold`` (0.5).
 
 Exit status 0 on success, 2 with one ``evaluate.py: error: ...`` line for
-bad input (naming the file) unless ``--skip-bad`` turns it into warnings.
+bad input (naming the file; ``thermalsynth-evaluate: error: ...`` from the
+installed console script) unless ``--skip-bad`` turns it into warnings.
 """
 from __future__ import annotations
 
@@ -576,7 +577,7 @@ def _specs(args: argparse.Namespace) -> list[DatasetSpec]:
 
 
 def _warn(msg: str) -> None:
-    print(f"evaluate.py: warning: {msg}", file=sys.stderr)
+    print(f"{program_name('evaluate.py', 'thermalsynth-evaluate')}: warning: {msg}", file=sys.stderr)
 
 
 def _report_skips(key: str, info: Mapping[str, Any]) -> None:

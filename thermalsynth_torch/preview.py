@@ -81,8 +81,8 @@ def _gif(path: Path, full: np.ndarray, warped: np.ndarray, polygon, duration_ms:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog=program_name("python -m thermalsynth_torch.preview", "thermalsynth-preview"),
-                                 description=__doc__.splitlines()[0])
+    prog = program_name("python -m thermalsynth_torch.preview", "thermalsynth-preview")
+    ap = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
     ap.add_argument("--config", help="shipped config name (quick, paper_alexnet, ...) or YAML file "
                                      "(default: the built-in defaults)")
     ap.add_argument("--out", required=True, help="output folder")
@@ -99,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError(f"-n: expected a positive number of clips, got {args.n}")
         ds = ThermalSynthDataset(cfg, split=args.split, return_meta=True)
     except ConfigError as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"{prog}: error: {e}", file=sys.stderr)  # argparse's own errors start so too
         return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -123,11 +123,12 @@ class _MetaStream(ThermalSynthDataset):
     one stream per condition."""
 
     def __init__(self, cfg: Config, *, also: Sequence[Config] = (), **kwargs: Any) -> None:
-        for other in also:
-            if {**other.to_dict(), "sensor": None} != {**cfg.to_dict(), "sensor": None}:
-                raise ValueError("_MetaStream: the other conditions may differ in their sensor section only")
         super().__init__(cfg, **kwargs)
-        self.also = tuple(also)
+        # compared as the split makes its clips (the training split's dataset.train_overrides applied)
+        self.also = tuple(c.for_split(self.split) for c in also)
+        for other in self.also:
+            if {**other.to_dict(), "sensor": None} != {**self.config.to_dict(), "sensor": None}:
+                raise ValueError("_MetaStream: the other conditions may differ in their sensor section only")
 
     def __iter__(self) -> Iterator[tuple]:
         info = get_worker_info()
@@ -146,8 +147,8 @@ class _MetaStream(ThermalSynthDataset):
             _, label_t, m = self._finish(i, clip, label, meta)
             for c, x in zip(self.also, others, strict=True):
                 if not np.isfinite(x).all():
-                    raise RuntimeError(f"sample {i} of split {self.split!r} holds NaN or Inf under the sensor "
-                                       f"section {c.sensor}; please report it with the config")
+                    raise RuntimeError(f"sample {i} of split {self.split!r} (seed {self.sample_seed(i)}) holds NaN "
+                                       f"or Inf under the sensor section {c.sensor}; please report it with the config")
             return i, (torch.from_numpy(np.stack([clip, *others])), label_t, m)
 
         for i, (clips, label, meta) in run_in_order(st.body, (steps(i) for i in self.indices(wid, nw)),
@@ -228,6 +229,8 @@ def score_conditions(model: torch.nn.Module, cfgs: Mapping[str, Config], n: int,
     their ``sensor`` section only), each sample rendered once for all of
     them (:class:`_MetaStream`): the same scores as one :func:`score_clips`
     per config, in about 1 / len(cfgs) of the rendering time."""
+    if not cfgs:
+        raise ValueError("score_conditions: no condition to score")
     names, first = list(cfgs), next(iter(cfgs.values()))
     loader = meta_loader(first, "test", n, batch_size, workers, also=[cfgs[c] for c in names[1:]])
     meta: dict[int, tuple[str, str, str, str]] = {}

@@ -38,8 +38,10 @@ from .trainer import EXIT_BAD_INPUT, EXIT_INTERRUPTED, Trainer, prepare_run  # n
 RESUME_FREE_KEYS = ("train.epochs", "train.out_dir", "train.device", "train.log_every", "train.test_size",
                     "train.num_workers", "train.amp", "train.channels_last", "train.torch_threads", "eval.")
 #: Config keys whose change makes ``--resume`` meaningless (refused).
+#: (``eval.threshold`` decides the validation accuracy that picks best.pt: a resumed run must compare
+#: its epochs with the earlier ones' by the same rule.)
 RESUME_FIXED_KEYS = ("seed", "train.batch_size", "dataset.epoch_size", "train.model", "train.num_classes",
-                     "clip.n_frames")
+                     "clip.n_frames", "eval.threshold")
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:

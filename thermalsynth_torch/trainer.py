@@ -442,10 +442,13 @@ def evaluate(model: nn.Module, data: EvalSet, d: Dist, amp: bool, channels_last:
     """Loss and confusion matrix of ``model`` on ``data``, summed over ranks.
 
     A two-class model predicts a fall where ``softmax(logits)[:, 1] >=
-    threshold`` (in [0, 1]; config ``eval.threshold``), the rule of
-    ``evaluate.py`` and of the real-background report, so that the numbers
-    a run prints at its end and those ``evaluate.py`` gives for its
-    checkpoint are the same decisions; a model of more classes, the argmax."""
+    threshold`` (in [0, 1]; config ``eval.threshold``; compared in float64),
+    the rule of ``evaluate.py`` and of the real-background report (which
+    score float clips in float32, where these are the 8-bit clips, under
+    autocast with ``train.amp``); a model of more classes, the argmax. The
+    validation accuracy it gives picks ``best.pt`` (``--resume`` keeps
+    ``eval.threshold``). The training accuracy of the epoch line stays the
+    argmax's."""
     was_training = model.training
     model.eval()
     k = model.num_classes if isinstance(model, FallDetector) else 2
@@ -459,7 +462,8 @@ def evaluate(model: nn.Module, data: EvalSet, d: Dist, amp: bool, channels_last:
             with autocast(d.device, amp):
                 logits = model(x)
             loss_sum += nn.functional.cross_entropy(logits.float(), y, reduction="sum").item()
-            pred = (torch.softmax(logits.float(), dim=1)[:, 1] >= threshold).long() if k == 2 else logits.argmax(1)
+            pred = ((torch.softmax(logits.float(), dim=1)[:, 1].double() >= threshold).long() if k == 2
+                    else logits.argmax(1))
             cm += torch.bincount(y.cpu() * k + pred.cpu(), minlength=k * k).view(k, k)
         bar.update(len(xb) * d.world)
     bar.close()
