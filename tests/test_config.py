@@ -193,3 +193,18 @@ def test_config_names_and_paths_are_told_apart(tmp_path, monkeypatch):
     # An existing file wins over the shipped config of the same name.
     (tmp_path / "quick").write_text("seed: 11\n")
     assert load_config("quick").seed == 11 and load_config("quick").train == load_config().train
+
+
+def test_an_override_into_a_section_the_file_broke_names_the_file_s_error(tmp_path):
+    # `train: 5` in the file with a train.* override: the override must not replace the bad section silently
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("train: 5\n")
+    with pytest.raises(ConfigError, match=r"^train: expected a mapping, got 5"):
+        load_config(bad, ["train.out_dir=x"])
+    with pytest.raises(ConfigError, match="train: expected a mapping"):
+        load_config(bad)
+
+
+def test_a_folder_as_config_says_it_is_a_folder(tmp_path):
+    with pytest.raises(ConfigError, match="is a folder, not a YAML file"):
+        load_config(tmp_path)

@@ -195,8 +195,8 @@ def test_short_run_learns_and_writes_its_files(tmp_path, capsys):
     (out / "log.jsonl").write_text('{"epoch": 7}\n')
     (out / "best.pt").write_bytes(b"an earlier model")
     assert T.main(args) == 0
-    printed = capsys.readouterr().out
-    assert f"{out}: a fresh run: the earlier run's log.jsonl, best.pt, eval/ removed" in printed
+    printed, err = capsys.readouterr()
+    assert f"warning: {out}: a fresh run: the earlier run's log.jsonl, best.pt, eval/ removed" in err
     assert not (out / "eval").exists()
     assert "train:" in printed and TINY_NET in printed  # the resolved config is printed ...
     saved = load_config(out / "config.yaml")  # ... and saved, loadable
@@ -209,7 +209,7 @@ def test_short_run_learns_and_writes_its_files(tmp_path, capsys):
     assert max(r["val_acc"] for r in log) > 0.6
     test = json.loads((out / "test_metrics.json").read_text())
     m = test["metrics"]
-    assert m["n"] == 64 and sum(map(sum, m["confusion_matrix"])) == 64 and m["threshold"] is None
+    assert m["n"] == 64 and sum(map(sum, m["confusion_matrix"])) == 64 and m["threshold"] == 0.5
     assert m["accuracy"] > 0.6 and m["tp"] + m["tn"] == round(m["accuracy"] * 64)
     for key in ("sensitivity", "specificity"):
         assert 0.0 <= m[key] <= 1.0
@@ -436,6 +436,15 @@ def test_a_run_validates_and_tests_at_the_eval_threshold(tmp_path):
     test = json.loads((out / "test_metrics.json").read_text())
     m = test["metrics"]
     assert test["threshold"] == 0.0 and m["tn"] == 0 and m["fn"] == 0 and m["tp"] + m["fp"] == 16, m
+    assert m["threshold"] == 0.0  # the metrics say the threshold they were decided at, as evaluate.py's do
+
+
+def test_an_out_dir_that_is_a_file_is_one_error_line(tmp_path, capsys):
+    f = tmp_path / "a_file"
+    f.write_text("not a folder")
+    assert T.main(tiny(f)) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("train.py: error: train.out_dir: ") and str(f) in err[0], err
 
 
 def test_resume_sees_the_moved_small_cnn_as_the_same_model(tmp_path):

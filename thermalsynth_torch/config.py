@@ -787,11 +787,14 @@ def _build(cls: type, data: Mapping[str, Any], prefix: str) -> Any:
     return cls(**kwargs)
 
 
-def _deep_merge(base: dict, update: Mapping[str, Any]) -> dict:
+def _deep_merge(base: dict, update: Mapping[str, Any], prefix: str = "") -> dict:
     out = dict(base)
     for k, v in update.items():
         if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
-            out[k] = _deep_merge(dict(out[k]), v)
+            out[k] = _deep_merge(dict(out[k]), v, f"{prefix}{k}.")
+        elif isinstance(v, Mapping) and out.get(k) is not None:
+            # an override into a section the file set to something else: replacing it would hide the file's error
+            raise ConfigError(f"{prefix}{k}: expected a mapping, got {out[k]!r}")
         else:
             out[k] = v
     return out
@@ -956,6 +959,8 @@ def _config_text(path: str | os.PathLike) -> tuple[str, str]:
     text = os.fspath(path)
     if Path(text).is_file():
         return f"config file {text!r}", Path(text).read_text()
+    if Path(text).is_dir():
+        raise ConfigError(f"config {text!r} is a folder, not a YAML file")
     names = shipped_configs()
     is_name = not any(sep in text for sep in ("/", os.sep)) and not text.endswith((".yaml", ".yml"))
     if is_name and text in names:

@@ -151,12 +151,15 @@ def binary_metrics(labels: ArrayLike, scores: ArrayLike, threshold: float, loss:
 @dataclasses.dataclass
 class Metrics:
     """Mean loss and ``K x K`` confusion matrix (rows: true class, columns:
-    predicted) of a model's argmax decisions, summed over ranks (the
-    trainer's validation and test); accuracy, sensitivity (recall of fall,
-    class 1) and specificity (recall of no fall, class 0) follow from it."""
+    predicted) of a model's decisions, summed over ranks (the trainer's
+    validation and test); accuracy, sensitivity (recall of fall, class 1)
+    and specificity (recall of no fall, class 0) follow from it.
+    ``threshold``: the fall probability the decisions were made at (None:
+    the argmax of a model of more classes)."""
 
     loss: float
     confusion: list[list[int]]
+    threshold: float | None = None
 
     @property
     def count(self) -> int:
@@ -173,9 +176,9 @@ class Metrics:
         return row[k] / sum(row) if sum(row) else float("nan")
 
     def as_dict(self) -> dict:
-        """The metrics dict (:func:`metrics_from_confusion`; argmax decisions:
-        ``threshold`` None), JSON-ready (``nan`` as None)."""
-        return nan_to_none(metrics_from_confusion(self.confusion, None, self.loss))
+        """The metrics dict (:func:`metrics_from_confusion`, with :attr:`threshold`),
+        JSON-ready (``nan`` as None)."""
+        return nan_to_none(metrics_from_confusion(self.confusion, self.threshold, self.loss))
 
 
 def threshold_for_sensitivity(labels: ArrayLike, scores: ArrayLike, target: float) -> float:

@@ -470,7 +470,7 @@ def evaluate(model: nn.Module, data: EvalSet, d: Dist, amp: bool, channels_last:
     model.train(was_training)
     cm, loss_sum = d.sum(cm), d.sum(loss_sum)
     n = int(cm.sum())
-    return Metrics(loss=float(loss_sum) / max(n, 1), confusion=cm.tolist())
+    return Metrics(loss=float(loss_sum) / max(n, 1), confusion=cm.tolist(), threshold=threshold if k == 2 else None)
 
 
 # --------------------------------------------------------------------------- helpers
@@ -533,7 +533,10 @@ class RunLog:
         self.main, self.path, self.tb = main, out_dir / "log.jsonl", None
         if not main:
             return
-        out_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise SetupError(f"train.out_dir: {out_dir}: cannot create the output folder ({e.strerror})") from None
         try:
             from torch.utils.tensorboard import SummaryWriter
 
@@ -624,11 +627,7 @@ class Trainer:
         self.run_steps = 0  # steps done by this process (for --stop-after-steps)
         self.signal = 0  # a stop signal received during the epoch (single process)
         self._sums = torch.zeros(3, dtype=torch.float64, device=d.device)  # loss sum, correct, samples
-        if resume is None and d.main:
-            gone = clear_earlier_run(self.out)
-            if gone:
-                print(f"{self.out}: a fresh run: the earlier run's {', '.join(gone)} removed (--resume continues "
-                      "a run)", flush=True)
+        self.cleared = clear_earlier_run(self.out) if resume is None and d.main else []
         self.log = RunLog(self.out, d.main)
         self.debug: dict | None = {"rank": d.rank, "world": d.world, "train": []} \
             if os.environ.get(DEBUG_ENV) else None
@@ -734,8 +733,9 @@ class Trainer:
 
     def _run(self) -> int:
         d, tc = self.d, self.tc
-        replays = (f"{tc.replays_per_fresh} replayed steps after each but the epoch's last (passes: auto, "
-                   f"replays_per_fresh: {tc.replays_per_fresh * max(self.steps - 1, 0)} replayed an epoch)"
+        replays = (f"{tc.replays_per_fresh} replayed steps after each but the epoch's last "
+                   f"({tc.replays_per_fresh * max(self.steps - 1, 0)} replayed an epoch; passes: auto, "
+                   f"replays_per_fresh: {tc.replays_per_fresh})"
                    if tc.replays_per_fresh is not None else
                    f"replayed steps while the generator works (passes: auto, at most {tc.max_passes} steps per "
                    f"fresh one)")
@@ -749,6 +749,11 @@ class Trainer:
                      f"{self.val.nbytes / 2**20:.0f} MiB per rank)")
         if tc.amp and not self.amp:
             self.log.say(f"train.amp: ignored on {d.device} (autocast is for CUDA and CPU)")
+        if self.cleared:  # said here, after the printed config, where it is not scrolled away
+            print(f"warning: {self.out}: a fresh run: the earlier run's {', '.join(self.cleared)} removed "
+                  "(--resume continues a run)", file=sys.stderr, flush=True)
+        if self.pos.epoch >= tc.epochs:
+            self.log.say(f"nothing left to train: train.epochs = {tc.epochs} reached (raise it to train on)")
         if self.pos.epoch < tc.epochs:
             self.val.generate("val set (once)")
             if self.debug is not None:
