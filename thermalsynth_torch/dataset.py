@@ -261,8 +261,7 @@ class ThermalSynthDataset(IterableDataset):
         st = self._worker()
 
         def steps(i: int):
-            out = yield from render_sample_steps(self.config, st, np.random.default_rng(self.sample_seed(i)), seed=i,
-                                                 split_id=SPLITS[self.split], scene_map=self._scene_map)
+            out = yield from self._sample_steps(st, i)
             return i, self._finish(i, *out)
 
         yield from run_in_order(st.body, (steps(i) for i in indices), self.config.dataset.generation_batch)
@@ -299,10 +298,19 @@ class ThermalSynthDataset(IterableDataset):
         """Samples ``indices`` of this split (:meth:`generate`)."""
         return [s for _, s in self.generate(indices)]
 
-    def _finish(self, index: int, clip: np.ndarray, label: int, meta):
-        if not np.isfinite(clip).all():  # every stage checks its inputs: this is the last line of defence
+    def _sample_steps(self, st: WorkerState, index: int, keep_full: bool = False):
+        """:func:`~thermalsynth_torch.sample.render_sample_steps` of sample ``index`` of this split."""
+        return render_sample_steps(self.config, st, np.random.default_rng(self.sample_seed(index)), seed=index,
+                                   keep_full=keep_full, split_id=SPLITS[self.split], scene_map=self._scene_map)
+
+    def _check_finite(self, index: int, clip: np.ndarray, under: str = "") -> None:
+        # every stage checks its inputs: this is the last line of defence
+        if not np.isfinite(clip).all():
             raise RuntimeError(f"sample {index} of split {self.split!r} (seed {self.sample_seed(index)}) holds "
-                               "NaN or Inf; please report it with the config")
+                               f"NaN or Inf{under}; please report it with the config")
+
+    def _finish(self, index: int, clip: np.ndarray, label: int, meta):
+        self._check_finite(index, clip)
         clip_t = torch.from_numpy(clip)
         label_t = torch.tensor(label, dtype=torch.int64)
         out: tuple = (clip_t, label_t)

@@ -502,7 +502,7 @@ def _write_json(path: Path, obj: Any) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog=program_name("evaluate.py", "thermalsynth-evaluate"),
+        prog=_prog(),
         description="Evaluate a fall detector on real footage (classes or sequences folders) and on the "
                     "synthetic test split; writes metrics JSON, confusion-matrix PNGs and the paper's "
                     "Tables 2 and 3.")
@@ -576,8 +576,13 @@ def _specs(args: argparse.Namespace) -> list[DatasetSpec]:
     return specs
 
 
+def _prog() -> str:
+    """The name this command was started by (``evaluate.py`` or ``thermalsynth-evaluate``)."""
+    return program_name("evaluate.py", "thermalsynth-evaluate")
+
+
 def _warn(msg: str) -> None:
-    print(f"{program_name('evaluate.py', 'thermalsynth-evaluate')}: warning: {msg}", file=sys.stderr)
+    print(f"{_prog()}: warning: {msg}", file=sys.stderr)
 
 
 def _report_skips(key: str, info: Mapping[str, Any]) -> None:
@@ -710,7 +715,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return run(args)
     except (EvalError, DataError, ConfigError, SetupError) as e:
-        print(f"{program_name('evaluate.py', 'thermalsynth-evaluate')}: error: {_one_line(e)}", file=sys.stderr)
+        print(f"{_prog()}: error: {_one_line(e)}", file=sys.stderr)
         return 2
 
 

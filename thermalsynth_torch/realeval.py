@@ -54,12 +54,12 @@ from torch.utils.data import DataLoader, get_worker_info
 from .backgrounds import check_source
 from .blocks import run_in_order
 from .config import Config, ConfigError, config_from_dict
-from .dataset import SPLITS, ThermalSynthDataset
+from .dataset import ThermalSynthDataset
 from .distractors import KINDS as DISTRACTOR_KINDS
 from .evaluate import Scores, score_batches
 from .metrics import binary_metrics, confusion_matrix, metrics_from_confusion, nan_to_none, percent, predict
 from .motion import FALL_PHASES
-from .sample import render_sample_steps, sensor_clip
+from .sample import sensor_clip
 from .trainer import torch_threads
 
 SHAKE: dict[str, Any] = {
@@ -140,15 +140,11 @@ class _MetaStream(ThermalSynthDataset):
         st = self._worker()
 
         def steps(i: int):
-            clip, label, meta, comp = yield from render_sample_steps(
-                self.config, st, np.random.default_rng(self.sample_seed(i)), seed=i, keep_full=True,
-                split_id=SPLITS[self.split], scene_map=self._scene_map)
+            clip, label, meta, comp = yield from self._sample_steps(st, i, keep_full=True)
             others = [sensor_clip(comp, st, c, meta.sensor_seed) for c in self.also]
             _, label_t, m = self._finish(i, clip, label, meta)
             for c, x in zip(self.also, others, strict=True):
-                if not np.isfinite(x).all():
-                    raise RuntimeError(f"sample {i} of split {self.split!r} (seed {self.sample_seed(i)}) holds NaN "
-                                       f"or Inf under the sensor section {c.sensor}; please report it with the config")
+                self._check_finite(i, x, f" under the sensor section {c.sensor}")
             return i, (torch.from_numpy(np.stack([clip, *others])), label_t, m)
 
         for i, (clips, label, meta) in run_in_order(st.body, (steps(i) for i in self.indices(wid, nw)),
@@ -233,47 +229,42 @@ def score_conditions(model: torch.nn.Module, cfgs: Mapping[str, Config], n: int,
         raise ValueError("score_conditions: no condition to score")
     names, first = list(cfgs), next(iter(cfgs.values()))
     loader = meta_loader(first, "test", n, batch_size, workers, also=[cfgs[c] for c in names[1:]])
-    meta: dict[int, tuple[str, str, str, str]] = {}
-    parts: dict[str, list[Scores]] = {c: [] for c in names}
-    was_training = model.training
-    model.eval()
-    try:
-        for x, y, i, k, b, ph, neg in _rendered(loader, workers):
-            meta.update(zip(i.tolist(), zip(k, b, ph, neg, strict=True), strict=True))
-            ids = [str(v) for v in i.tolist()]
-            for j, c in enumerate(names):  # the batches of one score_clips per condition, one by one
-                parts[c].append(score_batches(model, [(x[:, j], y.tolist(), ids)], device))
-    finally:
-        model.train(was_training)
-    return {c: _in_index_order(Scores(np.concatenate([p.scores for p in parts[c]]),
-                                      np.concatenate([p.labels for p in parts[c]]),
-                                      [v for p in parts[c] for v in p.idents]), meta) for c in names}
+    return dict(zip(names, _scores_per_condition(model, _rendered(loader, workers), len(names), device),
+                    strict=True))
 
 
 def scores_of_batches(model: torch.nn.Module, batches: Iterable[tuple], device: torch.device) -> ClipScores:
     """:class:`ClipScores` of ``model`` over the batches of :func:`meta_loader`
     (made once, they can be scored by several models), in index order."""
+    return _scores_per_condition(model, ((x[:, None], *rest) for x, *rest in batches), 1, device)[0]
+
+
+def _scores_per_condition(model: torch.nn.Module, batches: Iterable[tuple], n_conditions: int,
+                          device: torch.device) -> list[ClipScores]:
+    """:class:`ClipScores` of each condition over batches ``(x, y, index,
+    kind, background_id, phase, negatives)`` whose ``x`` is (B, n_conditions,
+    T, H, W), each condition's clips scored batch by batch, in index order."""
     meta: dict[int, tuple[str, str, str, str]] = {}
-
-    def model_batches() -> Iterator[tuple[torch.Tensor, list[int], list[str]]]:
-        for x, y, i, k, b, ph, neg in batches:
-            meta.update(zip(i.tolist(), zip(k, b, ph, neg, strict=True), strict=True))
-            yield x, y.tolist(), [str(v) for v in i.tolist()]
-
+    parts: list[list[Scores]] = [[] for _ in range(n_conditions)]
     was_training = model.training
     model.eval()
     try:
-        sc = score_batches(model, model_batches(), device)
+        for x, y, i, k, b, ph, neg in batches:
+            meta.update(zip(i.tolist(), zip(k, b, ph, neg, strict=True), strict=True))
+            ids = [str(v) for v in i.tolist()]
+            for j, part in enumerate(parts):
+                part.append(score_batches(model, [(x[:, j], y.tolist(), ids)], device))
     finally:
         model.train(was_training)
-    return _in_index_order(sc, meta)
-
-
-def _in_index_order(sc: Scores, meta: Mapping[int, tuple[str, str, str, str]]) -> ClipScores:
-    index = np.asarray([int(v) for v in sc.idents], np.int64)
-    order = np.argsort(index, kind="stable")
-    return ClipScores(index[order], sc.labels[order], sc.scores[order],
-                      *([meta[int(j)][f] for j in index[order]] for f in range(4)))
+    out = []
+    for part in parts:
+        index = np.asarray([int(v) for p in part for v in p.idents], np.int64)
+        scores = np.concatenate([p.scores for p in part]) if part else np.zeros(0, np.float64)
+        labels = np.concatenate([p.labels for p in part]) if part else np.zeros(0, np.int64)
+        order = np.argsort(index, kind="stable")
+        out.append(ClipScores(index[order], labels[order], scores[order],
+                              *([meta[int(j)][f] for j in index[order]] for f in range(4))))
+    return out
 
 
 # --------------------------------------------------------------------------- report

@@ -44,9 +44,14 @@ RESUME_FIXED_KEYS = ("seed", "train.batch_size", "dataset.epoch_size", "train.mo
                      "clip.n_frames", "eval.threshold")
 
 
+def _prog() -> str:
+    """The name this command was started by (``train.py`` or ``thermalsynth-train``)."""
+    return program_name("train.py", "thermalsynth-train")
+
+
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
-        prog=program_name("train.py", "thermalsynth-train"),
+        prog=_prog(),
         description="Train a fall detector on streamed synthetic thermal clips.",
         epilog="Overrides are section.key=value (YAML values), e.g. train.epochs=5 train.model=resnet18. "
                "Multi-GPU / multi-process: torchrun --nproc_per_node N train.py ...")
@@ -134,7 +139,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         trainer = Trainer(cfg, d, model, resume=ck, stop_after_steps=args.stop_after_steps,
                           resume_path=args.resume)
     except (SetupError, ConfigError) as e:
-        print(f"{program_name('train.py', 'thermalsynth-train')}: error: {one_line(e)}", file=sys.stderr)
+        print(f"{_prog()}: error: {one_line(e)}", file=sys.stderr)
         cleanup(d)
         return EXIT_BAD_INPUT
     # Everything that can be checked before training is: now show what runs.
